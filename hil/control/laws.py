@@ -1,0 +1,244 @@
+"""The control laws as compiled kernels over packed vectors (one code path for single and batch runs).
+
+Readings of the printed formulas (DESIGN.md §5), each a choice made here:
+
+* (16) ``u = -K_p e_alpha - K_d e_alpha_dot + M Xi_d + m Psi_d + Phi_hat``, with Xi_d and Psi_d as
+  printed; N's third entry ``(M+m)(g + z_d)`` is read ``(M+m)(g + z_d_ddot)`` (a lost dot).
+* (17) ``omega_hat_k_dot = -Gamma_k phi_k eps_k_dot``: the ``eps_dot`` terms are the error rates
+  ``e_k_dot``. phi_z's second entry reads ``-l_dot Cx Cy + 2 l (...)`` (the print lost the dot on
+  l). The factor 2 in phi_x, phi_y, phi_z is kept as printed. The update is integrated by forward
+  Euler at the controller rate, after the control of the current tick is computed.
+* (18)-(19): ``r3d = f_xi / |f_xi|``; the printed ``R_d = [r2d x r3d; r2d; r3d]`` is read as the
+  columns ``[r1d, r2d, r3d]`` with ``r2d = (r3d x r1a)/|r3d x r1a|``, ``r1a = [cos psi_d,
+  sin psi_d, 0]``, ``r1d = r2d x r3d`` (then R_d e3 = r3d as the text requires). ``f = f_xi^T R
+  e3``. Omega_d and Omega_d_dot come from backward differences of R_d at the controller rate
+  (zero on the first tick, and when the feed-forward is switched off). D_Omega_hat is a fixed
+  estimate from the gains (the paper gives no update law for it).
+* PD and LQR (Section IV-C) regulate to the final point p_d: ``e_p = alpha - p_d``,
+  ``e_p_dot = alpha_dot``, with gravity compensation ``[0, 0, (M+m) g, -m g]``; the LQR swing terms
+  act on ``[theta_x, theta_y, 0, 0]`` and their rates; the gains are the printed matrices.
+* After the payload is released the controller drops the payload from its model (m = 0 in the
+  feed-forward and the gravity compensation) and sends f_l = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Controller kinds.
+KIND_ADAPTIVE = 0
+KIND_PD = 1
+KIND_LQR = 2
+
+# Packed gains G.
+G_KIND = 0
+G_KP = 1  # 4x4 row-major, 1..16
+G_KD = 17  # 4x4, 17..32
+G_KTH = 33  # 4x4 acting on [theta_x, theta_y, 0, 0]
+G_KTHD = 49  # 4x4 acting on [theta_x_dot, theta_y_dot, 0, 0]
+G_GAMMA = 65  # diag of Gamma_x, Gamma_y, Gamma_z, Gamma_l (8)
+G_KR = 73
+G_KOMEGA = 74
+G_M = 75  # controller's model of M, m, g
+G_m = 76
+G_g = 77
+G_J = 78  # 78..80
+G_DOMEGA_HAT = 81  # 81..83
+G_F_MAX = 84  # thrust limit (inf: off)
+G_FL_MAX = 85  # |f_l| limit (inf: off)
+G_PD = 86  # final point p_d (4) for the regulators
+G_YAW = 90
+G_RATE_FF = 91  # 1: Omega_d, Omega_d_dot feed-forward from R_d; 0: off
+G_DT = 92
+G_SIZE = 93
+
+# Packed controller state S.
+S_OMEGA_HAT = 0  # 8
+S_RD_PREV = 8  # 9, row-major
+S_OMD_PREV = 17  # 3
+S_HAS_PREV = 20
+S_RELEASED = 21
+S_SIZE = 22
+
+# Measurement Y and output O.
+Y_Q = 0
+Y_QD = 6
+Y_QUAT = 12
+Y_OMEGA = 16
+Y_SIZE = 19
+O_F, O_TAU, O_FL, O_FXI = 0, 1, 4, 5
+O_SIZE = 8
+
+
+@njit(cache=True)
+def adaptive_outer(y, ref, G, S, u):  # pragma: no cover - compiled
+    """u = [f_xi, f_l] of (16) and the update (17) of omega_hat (in S)."""
+    M = G[G_M]
+    m = 0.0 if S[S_RELEASED] > 0.5 else G[G_m]
+    g = G[G_g]
+    x_dot, y_dot, z_dot = y[Y_QD], y[Y_QD + 1], y[Y_QD + 2]
+    l = y[Y_Q + 3]
+    ld = y[Y_QD + 3]
+    sx, cx = math.sin(y[Y_Q + 4]), math.cos(y[Y_Q + 4])
+    sy, cy = math.sin(y[Y_Q + 5]), math.cos(y[Y_Q + 5])
+    tx, ty = y[Y_QD + 4], y[Y_QD + 5]
+    xdd, ydd, zdd, ldd = ref[8], ref[9], ref[10], ref[11]
+    ld_d = ref[7]
+    e = np.empty(4)
+    ed = np.empty(4)
+    for i in range(4):
+        e[i] = y[Y_Q + i] - ref[i]
+        ed[i] = y[Y_QD + i] - ref[4 + i]
+    ux_dot = tx * cx * cy - ty * sx * sy  # d/dt (Sx Cy)
+    uz_dot = tx * cy * sx + ty * cx * sy  # d/dt (-Cx Cy)
+    Xi = (xdd, ydd, zdd + g, 0.0)
+    Psi = (
+        xdd + sx * cy * ldd + ux_dot * ld_d,
+        ydd + sy * ldd + ty * cy * ld_d,
+        zdd - cx * cy * ldd + uz_dot * ld_d + g,
+        ldd + sx * cy * xdd + sy * ydd - cx * cy * zdd - g,
+    )
+    phi = np.empty(8)
+    phi[0], phi[1] = x_dot, ld * sx * cy + 2.0 * l * ux_dot
+    phi[2], phi[3] = y_dot, ld * sy + 2.0 * l * ty * cy
+    phi[4], phi[5] = z_dot, -ld * cx * cy + 2.0 * l * uz_dot
+    phi[6], phi[7] = ld, sx * cy * x_dot + sy * y_dot - cx * cy * z_dot
+    if S[S_RELEASED] > 0.5:
+        phi[1] = phi[3] = phi[5] = phi[7] = 0.0
+    for i in range(4):
+        acc = 0.0
+        for j in range(4):
+            acc += -G[G_KP + 4 * i + j] * e[j] - G[G_KD + 4 * i + j] * ed[j]
+        est = phi[2 * i] * S[S_OMEGA_HAT + 2 * i] + phi[2 * i + 1] * S[S_OMEGA_HAT + 2 * i + 1]
+        u[i] = acc + M * Xi[i] + m * Psi[i] + est
+    dt = G[G_DT]
+    for i in range(4):
+        for k in range(2):
+            j = 2 * i + k
+            S[S_OMEGA_HAT + j] -= dt * G[G_GAMMA + j] * phi[j] * ed[i]
+
+
+@njit(cache=True)
+def linear_outer(y, G, S, u):  # pragma: no cover - compiled
+    """u of the PD / LQR regulators of Section IV-C, to the final point p_d."""
+    M = G[G_M]
+    m = 0.0 if S[S_RELEASED] > 0.5 else G[G_m]
+    g = G[G_g]
+    th = (y[Y_Q + 4], y[Y_Q + 5], 0.0, 0.0)
+    thd = (y[Y_QD + 4], y[Y_QD + 5], 0.0, 0.0)
+    ff = (0.0, 0.0, (M + m) * g, -m * g)
+    for i in range(4):
+        acc = ff[i]
+        for j in range(4):
+            ep = y[Y_Q + j] - G[G_PD + j]
+            acc -= G[G_KP + 4 * i + j] * ep + G[G_KD + 4 * i + j] * y[Y_QD + j]
+            acc -= G[G_KTH + 4 * i + j] * th[j] + G[G_KTHD + 4 * i + j] * thd[j]
+        u[i] = acc
+
+
+@njit(cache=True)
+def quat_to_rot(qw, qx, qy, qz):  # pragma: no cover - compiled
+    """Rotation matrix (body to world) of a unit quaternion (w, x, y, z)."""
+    R = np.empty((3, 3))
+    R[0, 0] = 1 - 2 * (qy * qy + qz * qz)
+    R[0, 1] = 2 * (qx * qy - qw * qz)
+    R[0, 2] = 2 * (qx * qz + qw * qy)
+    R[1, 0] = 2 * (qx * qy + qw * qz)
+    R[1, 1] = 1 - 2 * (qx * qx + qz * qz)
+    R[1, 2] = 2 * (qy * qz - qw * qx)
+    R[2, 0] = 2 * (qx * qz - qw * qy)
+    R[2, 1] = 2 * (qy * qz + qw * qx)
+    R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    return R
+
+
+@njit(cache=True)
+def attitude(y, fxi, G, S, out):  # pragma: no cover - compiled
+    """Thrust (18) and torque (19) for the desired force f_xi; writes [f, tau] into out."""
+    R = quat_to_rot(y[Y_QUAT], y[Y_QUAT + 1], y[Y_QUAT + 2], y[Y_QUAT + 3])
+    n = math.sqrt(fxi[0] ** 2 + fxi[1] ** 2 + fxi[2] ** 2)
+    Rd = np.empty((3, 3))
+    if n < 1e-9:
+        r3 = np.array([0.0, 0.0, 1.0])
+    else:
+        r3 = np.array([fxi[0] / n, fxi[1] / n, fxi[2] / n])
+    psi = G[G_YAW]
+    r1a = np.array([math.cos(psi), math.sin(psi), 0.0])
+    r2 = np.cross(r3, r1a)
+    n2 = math.sqrt(r2[0] ** 2 + r2[1] ** 2 + r2[2] ** 2)
+    if n2 < 1e-9:  # r1a parallel to r3: fall back to the world y axis as the reference
+        r2 = np.cross(r3, np.array([0.0, 1.0, 0.0]))
+        n2 = math.sqrt(r2[0] ** 2 + r2[1] ** 2 + r2[2] ** 2)
+    r2 = r2 / n2
+    r1 = np.cross(r2, r3)
+    for i in range(3):
+        Rd[i, 0], Rd[i, 1], Rd[i, 2] = r1[i], r2[i], r3[i]
+    dt = G[G_DT]
+    omd = np.zeros(3)
+    omd_dot = np.zeros(3)
+    if G[G_RATE_FF] > 0.5 and S[S_HAS_PREV] > 0.5:
+        Rp = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                Rp[i, j] = S[S_RD_PREV + 3 * i + j]
+        A = Rp.T @ Rd
+        omd[0] = 0.5 * (A[2, 1] - A[1, 2]) / dt
+        omd[1] = 0.5 * (A[0, 2] - A[2, 0]) / dt
+        omd[2] = 0.5 * (A[1, 0] - A[0, 1]) / dt
+        for i in range(3):
+            omd_dot[i] = (omd[i] - S[S_OMD_PREV + i]) / dt
+    for i in range(3):
+        for j in range(3):
+            S[S_RD_PREV + 3 * i + j] = Rd[i, j]
+        S[S_OMD_PREV + i] = omd[i]
+    S[S_HAS_PREV] = 1.0
+    E = Rd.T @ R - R.T @ Rd
+    eR = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+    RtRd = R.T @ Rd
+    w = RtRd @ omd
+    wd = RtRd @ omd_dot
+    Om = np.array([y[Y_OMEGA], y[Y_OMEGA + 1], y[Y_OMEGA + 2]])
+    eOm = Om - w
+    Jw = np.array([G[G_J] * w[0], G[G_J + 1] * w[1], G[G_J + 2] * w[2]])
+    gyro = np.cross(w, Jw)
+    kR, kO = G[G_KR], G[G_KOMEGA]
+    for i in range(3):
+        out[O_TAU + i] = (
+            -kR * eR[i] - kO * eOm[i] + G[G_DOMEGA_HAT + i] * Om[i] + G[G_J + i] * wd[i] + gyro[i]
+        )
+    f = fxi[0] * R[0, 2] + fxi[1] * R[1, 2] + fxi[2] * R[2, 2]
+    if f < 0.0:
+        f = 0.0
+    if f > G[G_F_MAX]:
+        f = G[G_F_MAX]
+    out[O_F] = f
+
+
+@njit(cache=True)
+def control_step(y, ref, G, S, out):  # pragma: no cover - compiled
+    """One controller tick: outer law (adaptive (16)-(17), PD or LQR), then (18)-(19).
+
+    y: measurement [q, qdot, q_wxyz, Omega]; ref: [alpha_d, alpha_d_dot, alpha_d_ddot];
+    out: [f, tau_x, tau_y, tau_z, f_l, f_xi_x, f_xi_y, f_xi_z].
+    """
+    u = np.empty(4)
+    kind = int(G[G_KIND])
+    if kind == KIND_ADAPTIVE:
+        adaptive_outer(y, ref, G, S, u)
+    else:
+        linear_outer(y, G, S, u)
+    fl = u[3]
+    if S[S_RELEASED] > 0.5:
+        fl = 0.0
+    lim = G[G_FL_MAX]
+    if fl > lim:
+        fl = lim
+    elif fl < -lim:
+        fl = -lim
+    out[O_FL] = fl
+    for i in range(3):
+        out[O_FXI + i] = u[i]
+    attitude(y, u[0:3], G, S, out)

@@ -1,0 +1,409 @@
+"""Scenario files: TOML, one per paper setup (and users' own), loaded into a validated record.
+
+Loading rejects unknown keys and bad values with ONE line naming the file, the key and the bound
+(``ScenarioError``). The trajectory is built and checked against Property 2 at load time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.control import AttitudeGains, ControllerConfig, OutputLimits
+from hil.model.disturbances import Gust, Impulse
+from hil.model.params import ParamError, PlantParams
+from hil.trajectory import (
+    CompositeTrajectory,
+    LogCoshTrajectory,
+    MinSnapTrajectory,
+    TrajectoryError,
+    check_property2,
+)
+
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, unreadable or invalid; the message is one line."""
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Rates of the lockstep simulator: plant RK4 step, controller (ZOH), recording."""
+
+    plant_hz: float = 1000.0
+    control_hz: float = 100.0
+    record_hz: float = 100.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("plant_hz", "control_hz", "record_hz"):
+            if not getattr(self, name) > 0:
+                raise ParamError(f"{name}: must be > 0, got {getattr(self, name)}")
+        ratio = self.plant_hz / self.control_hz
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise ParamError(
+                f"plant_hz/control_hz: must be a whole number >= 1, got {ratio:g}"
+            )
+        rec = self.plant_hz / self.record_hz
+        if abs(rec - round(rec)) > 1e-9 or self.record_hz > self.plant_hz:
+            raise ParamError(f"plant_hz/record_hz: must be a whole number >= 1, got {rec:g}")
+        if self.record_hz % self.control_hz and self.control_hz % self.record_hz:
+            raise ParamError(
+                f"record_hz: must be a multiple or divisor of control_hz, got {self.record_hz:g}"
+            )
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """Motion-capture model: rate, latency, white position noise (std, m) per marker.
+
+    Rates are derived from the positions by a first-order filtered difference with time constant
+    ``rate_filter_s`` (a documented smoothing differentiator). Attitude and body rates are taken
+    from the autopilot's estimate, exact here.
+    """
+
+    enabled: bool = False
+    rate_hz: float = 100.0
+    latency_s: float = 0.0
+    noise_std_m: float = 0.0005
+    rate_filter_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ParamError(f"rate_hz: must be > 0, got {self.rate_hz}")
+        if not self.latency_s >= 0:
+            raise ParamError(f"latency_s: must be >= 0, got {self.latency_s}")
+        if not self.noise_std_m >= 0:
+            raise ParamError(f"noise_std_m: must be >= 0, got {self.noise_std_m}")
+        if not self.rate_filter_s >= 0:
+            raise ParamError(f"rate_filter_s: must be >= 0, got {self.rate_filter_s}")
+
+
+@dataclass(frozen=True)
+class PlatformSettings:
+    """The mobile platform: footprint s_mx x s_my (m), top surface height (m). With
+    ``follow_trajectory`` it moves under the quadrotor's x-y reference (Exp II)."""
+
+    enabled: bool = False
+    size: tuple[float, float] = (0.4, 0.4)
+    height: float = 0.2
+    follow_trajectory: bool = True
+    position: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if len(self.size) != 2 or min(self.size) <= 0:
+            raise ParamError(f"size: expected two numbers > 0, got {list(self.size)}")
+        if not self.height >= 0:
+            raise ParamError(f"height: must be >= 0, got {self.height}")
+
+
+@dataclass(frozen=True)
+class ReleaseSettings:
+    """Algorithm 1: release when 0 < z_p - z_m <= d_r and the payload is inside the footprint.
+
+    Optional refusals (off with 0): no release while the swing exceeds ``max_swing_deg`` or the
+    payload-platform speed exceeds ``max_relative_speed``; no release before ``earliest_s``.
+    """
+
+    enabled: bool = False
+    d_r: float = 0.12
+    max_swing_deg: float = 0.0
+    max_relative_speed: float = 0.0
+    earliest_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.d_r > 0:
+            raise ParamError(f"d_r: must be > 0, got {self.d_r}")
+        for name in ("max_swing_deg", "max_relative_speed", "earliest_s"):
+            if not getattr(self, name) >= 0:
+                raise ParamError(f"{name}: must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one flight needs: plant, controller gains, trajectory, disturbances, mission."""
+
+    name: str
+    description: str
+    duration_s: float
+    plant: PlantParams
+    model: PlantParams
+    trajectory: LogCoshTrajectory | CompositeTrajectory
+    controllers: dict[str, ControllerConfig]
+    default_controller: str
+    attitude: AttitudeGains
+    limits: OutputLimits
+    sim: SimSettings
+    sensor: SensorSettings
+    platform: PlatformSettings
+    release: ReleaseSettings
+    impulses: tuple[Impulse, ...] = ()
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gusts: tuple[Gust, ...] = ()
+    ground_z: float = 0.0
+    paper_ref: str = ""
+    source_path: str = ""
+    source_text: str = field(default="", repr=False)
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def p0(self) -> np.ndarray:
+        return np.asarray(self.raw["trajectory"]["p0"], dtype=float)
+
+    @property
+    def p_d(self) -> np.ndarray:
+        return np.asarray(self.trajectory.final, dtype=float)
+
+    def sha256(self) -> str:
+        """Hash of the scenario text (for caches keyed by scenario)."""
+        return hashlib.sha256(self.source_text.encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+
+_SECTIONS = {
+    "scenario": {"name", "description", "duration_s", "paper", "default_controller", "ground_z"},
+    "plant": None,  # PlantParams fields
+    "model": {"M", "m", "g", "J"},
+    "trajectory": {
+        "kind", "p0", "pd", "v_bar", "a_bar", "zeta", "waypoints_xy", "segment_times",
+        "mean_speed", "v_bar_xy", "a_bar_xy", "start_s",
+    },  # fmt: skip
+    "controller": {"adaptive", "pd", "lqr"},
+    "attitude": {"k_R", "k_Omega", "D_Omega_hat", "yaw_d", "rate_feedforward"},
+    "limits": {"f_max", "f_l_max"},
+    "sim": {"plant_hz", "control_hz", "record_hz", "seed"},
+    "sensor": {"enabled", "rate_hz", "latency_s", "noise_std_m", "rate_filter_s"},
+    "platform": {"enabled", "size", "height", "follow_trajectory", "position"},
+    "release": {"enabled", "d_r", "max_swing_deg", "max_relative_speed", "earliest_s"},
+    "disturbance": {"impulse"},
+    "wind": {"velocity", "gust"},
+}
+_CONTROLLER_KEYS = {"K_p", "K_d", "K_theta", "K_theta_dot", "Gamma", "omega_hat0"}
+
+
+def _check_keys(where: str, table: Any, known: set[str]) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise ParamError(f"{where}: expected a table, got {type(table).__name__}")
+    for key in table:
+        if key not in known:
+            raise ParamError(f"{where}: unknown key {key!r} (known: {', '.join(sorted(known))})")
+    return table
+
+
+def _vec(table: dict[str, Any], key: str, n: int, where: str) -> np.ndarray:
+    if key not in table:
+        raise ParamError(f"{where}.{key}: missing")
+    arr = np.asarray(table[key], dtype=float)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ParamError(f"{where}.{key}: expected {n} finite numbers, got {table[key]!r}")
+    return arr
+
+
+def _build_trajectory(
+    tr: dict[str, Any], duration_s: float
+) -> LogCoshTrajectory | CompositeTrajectory:
+    kind = tr.get("kind", "logcosh")
+    p0 = _vec(tr, "p0", 4, "trajectory")
+    pd = _vec(tr, "pd", 4, "trajectory")
+    v_bar = _vec(tr, "v_bar", 4, "trajectory")
+    a_bar = _vec(tr, "a_bar", 4, "trajectory")
+    zeta = _vec(tr, "zeta", 4, "trajectory")
+    for name, arr in (("v_bar", v_bar), ("a_bar", a_bar), ("zeta", zeta)):
+        if np.any(arr <= 0):
+            raise ParamError(f"trajectory.{name}: every entry must be > 0, got {arr.tolist()}")
+    if pd[3] < p0[3]:
+        raise ParamError(
+            f"trajectory.pd: l_d must not decrease (Property 2: l_d_dot >= 0), "
+            f"got p0_l = {p0[3]} > pd_l = {pd[3]}"
+        )
+    logcosh = LogCoshTrajectory(p0, pd, v_bar, a_bar, zeta)
+    if kind == "logcosh":
+        return logcosh
+    if kind != "minsnap":
+        raise ParamError(f"trajectory.kind: must be 'logcosh' or 'minsnap', got {kind!r}")
+    if "waypoints_xy" not in tr:
+        raise ParamError("trajectory.waypoints_xy: missing (needed for kind = 'minsnap')")
+    wps = np.asarray(tr["waypoints_xy"], dtype=float)
+    if wps.ndim != 2 or wps.shape[1] != 2 or wps.shape[0] < 2:
+        raise ParamError(f"trajectory.waypoints_xy: expected a list of [x, y] pairs, got {wps.tolist()}")
+    seg = tr.get("segment_times")
+    minsnap = MinSnapTrajectory(
+        wps,
+        segment_times=None if seg is None else np.asarray(seg, dtype=float),
+        mean_speed=None if seg is not None else float(tr.get("mean_speed", 0.5)),
+        t0=float(tr.get("start_s", 0.0)),
+    )
+    if np.max(np.abs(wps[0] - p0[0:2])) > 1e-9 or np.max(np.abs(wps[-1] - pd[0:2])) > 1e-9:
+        raise ParamError(
+            "trajectory.waypoints_xy: must start at p0[x, y] and end at pd[x, y], "
+            f"got {wps[0].tolist()} ... {wps[-1].tolist()}"
+        )
+    zl = LogCoshTrajectory(p0[2:4], pd[2:4], v_bar[2:4], a_bar[2:4], zeta[2:4])
+    return CompositeTrajectory(minsnap, zl)
+
+
+def _controller_config(kind: str, table: dict[str, Any]) -> ControllerConfig:
+    where = f"controller.{kind}"
+    _check_keys(where, table, _CONTROLLER_KEYS)
+    for key in ("K_p", "K_d"):
+        if key not in table:
+            raise ParamError(f"{where}.{key}: missing")
+    try:
+        return ControllerConfig(kind=kind, **table)
+    except ParamError as exc:
+        raise ParamError(f"{where}.{exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ParamError(f"{where}: {exc}") from None
+
+
+def _section(cls: type, table: dict[str, Any], name: str) -> Any:
+    _check_keys(name, table, _SECTIONS[name] or set())
+    data = {k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()}
+    try:
+        return cls(**data)
+    except ParamError as exc:
+        raise ParamError(f"{name}.{exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ParamError(f"{name}: {exc}") from None
+
+
+def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = "") -> Scenario:
+    """Build and validate a Scenario from parsed TOML; raises ParamError / TrajectoryError."""
+    for key in data:
+        if key not in _SECTIONS:
+            raise ParamError(f"unknown table [{key}] (known: {', '.join(sorted(_SECTIONS))})")
+    head = _check_keys("scenario", data.get("scenario", {}), _SECTIONS["scenario"])
+    if "duration_s" not in head:
+        raise ParamError("scenario.duration_s: missing")
+    duration_s = float(head["duration_s"])
+    if not (0 < duration_s < 3600):
+        raise ParamError(f"scenario.duration_s: must be in (0, 3600) s, got {duration_s}")
+    plant_table = data.get("plant", {})
+    plant = PlantParams.from_dict(
+        {k: (tuple(v) if isinstance(v, list) else v) for k, v in plant_table.items()},
+        where="plant",
+    )
+    model_table = _check_keys("model", data.get("model", {}), _SECTIONS["model"])
+    model = plant.replace(**model_table) if model_table else plant
+    tr = _check_keys("trajectory", data.get("trajectory", {}), _SECTIONS["trajectory"])
+    trajectory = _build_trajectory(tr, duration_s)
+    ctrl = _check_keys("controller", data.get("controller", {}), _SECTIONS["controller"])
+    controllers = {kind: _controller_config(kind, table) for kind, table in ctrl.items()}
+    if not controllers:
+        raise ParamError("controller: at least one of [controller.adaptive|pd|lqr] is needed")
+    default = head.get("default_controller", "adaptive" if "adaptive" in controllers else next(iter(controllers)))
+    if default not in controllers:
+        raise ParamError(
+            f"scenario.default_controller: {default!r} has no [controller.{default}] table"
+        )
+    att = _section(AttitudeGains, data.get("attitude", {}), "attitude")
+    limits = _section(OutputLimits, data.get("limits", {}), "limits")
+    sim = _section(SimSettings, data.get("sim", {}), "sim")
+    sensor = _section(SensorSettings, data.get("sensor", {}), "sensor")
+    platform = _section(PlatformSettings, data.get("platform", {}), "platform")
+    release = _section(ReleaseSettings, data.get("release", {}), "release")
+    dist = _check_keys("disturbance", data.get("disturbance", {}), _SECTIONS["disturbance"])
+    impulses = []
+    for i, imp in enumerate(dist.get("impulse", [])):
+        where = f"disturbance.impulse[{i}]"
+        _check_keys(where, imp, {"target", "force", "start_s", "duration_s"})
+        try:
+            impulses.append(
+                Impulse(
+                    target=imp.get("target", ""),
+                    force=tuple(float(v) for v in imp.get("force", ())),  # type: ignore[arg-type]
+                    start_s=float(imp.get("start_s", -1)),
+                    duration_s=float(imp.get("duration_s", 0)),
+                )
+            )
+        except ParamError as exc:
+            raise ParamError(f"{where}: {exc}") from None
+    wind_t = _check_keys("wind", data.get("wind", {}), _SECTIONS["wind"])
+    wind = tuple(_vec(wind_t, "velocity", 3, "wind")) if "velocity" in wind_t else (0.0, 0.0, 0.0)
+    gusts = []
+    for i, gust in enumerate(wind_t.get("gust", [])):
+        where = f"wind.gust[{i}]"
+        _check_keys(where, gust, {"peak", "start_s", "duration_s"})
+        try:
+            gusts.append(
+                Gust(
+                    peak=tuple(float(v) for v in gust.get("peak", ())),  # type: ignore[arg-type]
+                    start_s=float(gust.get("start_s", 0)),
+                    duration_s=float(gust.get("duration_s", 0)),
+                )
+            )
+        except ParamError as exc:
+            raise ParamError(f"{where}: {exc}") from None
+    # Property 2 of the reference (stops a scenario that breaks it)
+    v_lim = _vec(tr, "v_bar", 4, "trajectory").copy()
+    a_lim = _vec(tr, "a_bar", 4, "trajectory").copy()
+    if isinstance(trajectory, CompositeTrajectory):
+        v_lim[0:2] = _vec(tr, "v_bar_xy", 2, "trajectory") if "v_bar_xy" in tr else (math.inf,) * 2
+        a_lim[0:2] = _vec(tr, "a_bar_xy", 2, "trajectory") if "a_bar_xy" in tr else (math.inf,) * 2
+    check_property2(trajectory, duration_s, v_lim, a_lim)
+    return Scenario(
+        name=str(head.get("name", Path(source_path).stem or "scenario")),
+        description=str(head.get("description", "")),
+        duration_s=duration_s,
+        plant=plant,
+        model=model,
+        trajectory=trajectory,
+        controllers=controllers,
+        default_controller=default,
+        attitude=att,
+        limits=limits,
+        sim=sim,
+        sensor=sensor,
+        platform=platform,
+        release=release,
+        impulses=tuple(impulses),
+        wind=wind,  # type: ignore[arg-type]
+        gusts=tuple(gusts),
+        ground_z=float(head.get("ground_z", 0.0)),
+        paper_ref=str(head.get("paper", "")),
+        source_path=source_path,
+        source_text=text,
+        raw=data,
+    )
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """A path as given, or the name of a bundled scenario (``exp1_t1`` or ``exp1_t1.toml``)."""
+    path = Path(name_or_path)
+    if path.exists():
+        return path
+    for candidate in (SCENARIO_DIR / path.name, SCENARIO_DIR / f"{path.name}.toml"):
+        if candidate.exists():
+            return candidate
+    raise ScenarioError(f"{name_or_path}: no such scenario file (bundled: {', '.join(bundled_scenarios())})")
+
+
+def bundled_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario file; every failure is one ScenarioError line naming it."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return scenario_from_dict(data, str(path), text)
+    except (ParamError, TrajectoryError) as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{path}: bad value ({exc})") from None

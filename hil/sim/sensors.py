@@ -1,0 +1,85 @@
+"""Motion-capture sensor model: rate, latency and white noise on the marker positions.
+
+The quadrotor and payload markers are sampled at ``rate_hz``, delayed by ``latency_s``, corrupted
+by Gaussian noise drawn from the injected generator. The controller's q is rebuilt from the two
+markers (l = |xi_p - xi|, theta_y = asin(dy/l), theta_x = atan2(dx, -dz)) and qdot comes from a
+first-order filtered difference (time constant ``rate_filter_s``): the smoothing differentiator
+``v_k = a v_(k-1) + (1 - a) (q_k - q_(k-1)) / dt`` with ``a = tau / (tau + dt)``.
+Attitude and body rates come from the autopilot's estimate and are passed through exact.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from hil.model.state import IP_PAYLOAD
+
+
+def q_from_markers(p_quad: np.ndarray, p_payload: np.ndarray) -> np.ndarray:
+    """q = [x, y, z, l, theta_x, theta_y] from the quadrotor and payload positions."""
+    d = p_payload - p_quad
+    l = float(np.linalg.norm(d))
+    theta_y = math.asin(max(-1.0, min(1.0, d[1] / l)))
+    theta_x = math.atan2(d[0], -d[2])
+    return np.array([p_quad[0], p_quad[1], p_quad[2], l, theta_x, theta_y])
+
+
+class MocapSensor:
+    """Sampled, delayed, noisy marker positions turned into the controller's q and qdot."""
+
+    def __init__(
+        self,
+        rate_hz: float,
+        latency_s: float,
+        noise_std_m: float,
+        rate_filter_s: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self.period = 1.0 / rate_hz
+        self.latency = latency_s
+        self.noise = noise_std_m
+        self.tau = rate_filter_s
+        self.rng = rng
+        self._queue: collections.deque[tuple[float, np.ndarray, np.ndarray]] = collections.deque()
+        self._next_sample = 0.0
+        self._q: np.ndarray | None = None
+        self._qd = np.zeros(6)
+        self._t_last = 0.0
+        self.last_markers = (np.full(3, np.nan), np.full(3, np.nan))
+
+    def sample(self, t: float, x: np.ndarray) -> None:
+        """Take a frame from the true state if one is due at time t."""
+        while t + 1e-12 >= self._next_sample:
+            quad = x[0:3] + self.rng.normal(0.0, self.noise, 3) if self.noise else x[0:3].copy()
+            pay = x[IP_PAYLOAD : IP_PAYLOAD + 3]
+            pay = pay + self.rng.normal(0.0, self.noise, 3) if self.noise else pay.copy()
+            self._queue.append((self._next_sample + self.latency, quad, pay))
+            self._next_sample += self.period
+
+    def measure(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The controller's measurement y = [q, qdot, q_wxyz, Omega] at time t."""
+        self.sample(t, x)
+        while self._queue and self._queue[0][0] <= t + 1e-12:
+            t_frame, quad, pay = self._queue.popleft()
+            q_new = q_from_markers(quad, pay)
+            self.last_markers = (quad, pay)
+            if self._q is None:
+                self._q = q_new
+            else:
+                dt = t_frame - self._t_last
+                if dt > 0:
+                    a = self.tau / (self.tau + dt)
+                    self._qd = a * self._qd + (1.0 - a) * (q_new - self._q) / dt
+                self._q = q_new
+            self._t_last = t_frame
+        y = np.empty(19)
+        if self._q is None:  # nothing arrived yet: hold the true initial state
+            y[0:12] = x[0:12]
+        else:
+            y[0:6] = self._q
+            y[6:12] = self._qd
+        y[12:19] = x[12:19]
+        return y

@@ -1,0 +1,342 @@
+"""Lockstep simulator: scenario -> trajectory -> controller -> plant, fixed step, deterministic.
+
+The plant (RK4, default 1 kHz) and the controller (default 100 Hz, zero-order hold) run in one
+process as fast as the CPU allows. Drake's split: the plant is a pure derivative
+(:mod:`hil.model.dynamics`), integration and scheduling live here. A run ends with a
+:class:`RunStatus` whose thresholds are the named constants below.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hil.control import Controller
+from hil.model import dynamics as dyn
+from hil.model.disturbances import pack_gusts, pack_impulses
+from hil.model.state import (
+    IP_PAYLOAD,
+    IV_PAYLOAD,
+    PAYLOAD_FREE,
+    PAYLOAD_MODE,
+    PAYLOAD_ON_CABLE,
+    STATE_SIZE,
+    initial_state,
+)
+from hil.recording.schema import (
+    CONTROL_COLUMNS,
+    ESTIMATE_COLUMNS,
+    MEASUREMENT_COLUMNS,
+    REFERENCE_COLUMNS,
+    STATE_COLUMNS,
+)
+from hil.scenario.loader import Scenario
+from hil.sim.release import release_condition
+from hil.sim.sensors import MocapSensor
+
+SLACK_TOLERANCE_S = 0.05  # a slack cable for longer than this ends the run (the model needs T >= 0)
+SWING_LIMIT_RAD = math.radians(80.0)  # Assumption 2 with margin: beyond it the run is LIMIT
+DIVERGENCE_ERROR_M = 100.0  # |alpha - alpha_d| beyond this is DIVERGED
+SETTLE_TAIL_S = 0.0
+
+
+class RunStatus(enum.Enum):
+    """How a run ended."""
+
+    COMPLETE = "COMPLETE"  # ran its duration
+    DIVERGED = "DIVERGED"  # non-finite state or tracking error beyond DIVERGENCE_ERROR_M
+    CABLE_SLACK = "CABLE_SLACK"  # tension < 0 for longer than SLACK_TOLERANCE_S
+    LIMIT = "LIMIT"  # swing beyond SWING_LIMIT_RAD (Assumption 2)
+    GROUND_CONTACT = "GROUND_CONTACT"  # quadrotor, or the payload still on the cable, hit a surface
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened at time t (s): kind, a human detail and numbers."""
+
+    t: float
+    kind: str
+    detail: str = ""
+    values: tuple[float, ...] = ()
+
+
+@dataclass
+class SimResult:
+    """A finished run: status, the canonical columns, events and where it came from."""
+
+    status: RunStatus
+    reason: str
+    scenario: Scenario
+    controller: str
+    seed: int
+    columns: dict[str, np.ndarray]
+    events: list[Event] = field(default_factory=list)
+    final_state: np.ndarray = field(default_factory=lambda: np.zeros(STATE_SIZE))
+
+    @property
+    def t_end(self) -> float:
+        return float(self.columns["t"][-1])
+
+    @property
+    def final_error(self) -> np.ndarray:
+        """alpha - p_d at the end of the run (4 numbers)."""
+        return self.final_state[0:4] - self.scenario.p_d
+
+    def landing(self) -> dict[str, object]:
+        """Release and touchdown summary (for landing missions)."""
+        released = any(e.kind == "release" for e in self.events)
+        td = [e for e in self.events if e.kind in ("touchdown_platform", "touchdown_ground")]
+        out: dict[str, object] = {"released": released, "landed_on_platform": False}
+        if td:
+            e = td[0]
+            out["landed_on_platform"] = e.kind == "touchdown_platform"
+            out["offset"] = [e.values[0], e.values[1]]
+            out["touchdown_speed"] = float(np.linalg.norm(e.values[2:5]))
+            out["touchdown_t"] = e.t
+        return out
+
+
+def _reference_rows(traj: object, t: np.ndarray) -> np.ndarray:
+    """[alpha_d, alpha_d_dot, alpha_d_ddot] rows at times t."""
+    s = traj.sample(t)  # type: ignore[attr-defined]
+    return np.hstack([s.pos, s.vel, s.acc])
+
+
+def platform_state(scenario: Scenario, t: float, ref_row: np.ndarray) -> np.ndarray:
+    """[x_m, y_m, z_m, x_m_dot, y_m_dot] of the platform at time t (NaN without a platform)."""
+    pf = scenario.platform
+    if not pf.enabled:
+        return np.full(5, np.nan)
+    if pf.follow_trajectory:
+        return np.array([ref_row[0], ref_row[1], pf.height, ref_row[4], ref_row[5]])
+    return np.array([pf.position[0], pf.position[1], pf.height, 0.0, 0.0])
+
+
+def make_controller(scenario: Scenario, name: str | None = None) -> Controller:
+    """The scenario's controller ``name`` (default: the scenario's default) ready to run."""
+    name = name or scenario.default_controller
+    if name not in scenario.controllers:
+        raise KeyError(
+            f"controller {name!r} not in scenario {scenario.name!r} "
+            f"(it has: {', '.join(scenario.controllers)})"
+        )
+    return Controller(
+        scenario.controllers[name],
+        scenario.model,
+        1.0 / scenario.sim.control_hz,
+        scenario.p_d,
+        scenario.attitude,
+        scenario.limits,
+    )
+
+
+def start_state(scenario: Scenario) -> np.ndarray:
+    """Hover on the reference at t = 0 (alpha = alpha_d(0), level, payload hanging still)."""
+    ref0 = _reference_rows(scenario.trajectory, np.array([0.0]))[0]
+    return initial_state(ref0[0:4])
+
+
+def simulate(
+    scenario: Scenario,
+    controller: str | None = None,
+    seed: int | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Fly one scenario with one controller; returns the status, the columns and the events."""
+    sim = scenario.sim
+    seed = sim.seed if seed is None else seed
+    rng = np.random.default_rng(seed)
+    ctrl = make_controller(scenario, controller)
+    h = 1.0 / sim.plant_hz
+    steps_per_tick = round(sim.plant_hz / sim.control_hz)
+    steps_per_record = round(sim.plant_hz / sim.record_hz)
+    n_steps_total = round(scenario.duration_s * sim.plant_hz)
+    p = scenario.plant.to_array()
+    impulses = pack_impulses(scenario.impulses)
+    gusts = pack_gusts(scenario.gusts)
+    wind = np.asarray(scenario.wind, dtype=float)
+    env = np.zeros(dyn.E_SIZE)
+    env[dyn.E_GROUND_Z] = scenario.ground_z
+    if scenario.platform.enabled:
+        env[dyn.E_PLAT_HALF] = 0.5 * scenario.platform.size[0]
+        env[dyn.E_PLAT_HALF + 1] = 0.5 * scenario.platform.size[1]
+    sensor = (
+        MocapSensor(
+            scenario.sensor.rate_hz,
+            scenario.sensor.latency_s,
+            scenario.sensor.noise_std_m,
+            scenario.sensor.rate_filter_s,
+            rng,
+        )
+        if scenario.sensor.enabled
+        else None
+    )
+
+    x = start_state(scenario)
+    n_rec = n_steps_total // steps_per_record + 1
+    t_rec = np.arange(n_rec) * (steps_per_record * h)
+    ref_rec = _reference_rows(scenario.trajectory, t_rec)
+    t_ctrl = np.arange(n_steps_total // steps_per_tick + 1) * (steps_per_tick * h)
+    ref_ctrl = _reference_rows(scenario.trajectory, t_ctrl)
+
+    state_rows = np.full((n_rec, len(STATE_COLUMNS)), np.nan)
+    ctrl_rows = np.full((n_rec, len(CONTROL_COLUMNS)), np.nan)
+    est_rows = np.full((n_rec, len(ESTIMATE_COLUMNS)), np.nan)
+    meas_rows = np.full((n_rec, len(MEASUREMENT_COLUMNS)), np.nan)
+    events: list[Event] = []
+    status, reason = RunStatus.COMPLETE, f"ran {scenario.duration_s:g} s"
+
+    cmd = np.zeros(5)
+    out = np.zeros(8)
+    tension = float("nan")
+    slack_since: float | None = None
+    end_stop_seen = False
+    n_recorded = 0
+    step = 0
+    tick = 0
+    last_progress = -1.0
+
+    def record(k: int, t: float) -> None:
+        pf = platform_state(scenario, t, ref_rec[k])
+        on_cable = x[PAYLOAD_MODE] == PAYLOAD_ON_CABLE
+        row = state_rows[k]
+        row[0:26] = x[0:26]
+        if not on_cable:
+            row[3:6] = np.nan  # no cable geometry once released
+            row[9:12] = np.nan
+        row[26] = tension if on_cable else np.nan
+        row[27:32] = pf
+        ctrl_rows[k] = out
+        est_rows[k] = ctrl.state[0:8]
+        if sensor is not None:
+            meas_rows[k, 0:3], meas_rows[k, 3:6] = sensor.last_markers
+
+    while True:
+        t = step * h
+        if step % steps_per_tick == 0 and step < n_steps_total:
+            # --- controller tick ---------------------------------------------------------------
+            y = sensor.measure(t, x) if sensor is not None else x[0:19].copy()
+            ref = ref_ctrl[tick]
+            pf = platform_state(scenario, t, ref)
+            if (
+                scenario.release.enabled
+                and x[PAYLOAD_MODE] == PAYLOAD_ON_CABLE
+                and t >= scenario.release.earliest_s
+            ):
+                p_pay = sensor.last_markers[1] if sensor is not None else x[IP_PAYLOAD : IP_PAYLOAD + 3]
+                v_rel = x[IV_PAYLOAD : IV_PAYLOAD + 3] - np.array([pf[3], pf[4], 0.0])
+                if release_condition(p_pay, pf[0:3], scenario.platform.size, scenario.release, x[4:6], v_rel):
+                    x[PAYLOAD_MODE] = PAYLOAD_FREE
+                    ctrl.release()
+                    events.append(
+                        Event(t, "release", "Algorithm 1 condition met", (*p_pay, *pf[0:3]))
+                    )
+            ctrl_out = ctrl.update(y, ref)
+            out[:] = ctrl_out
+            cmd[0:4] = ctrl_out[0:4]
+            cmd[4] = ctrl_out[4]
+            env[dyn.E_PLAT : dyn.E_PLAT + 3] = pf[0:3]
+            env[dyn.E_PLAT_V] = pf[3] if scenario.platform.enabled else 0.0
+            env[dyn.E_PLAT_V + 1] = pf[4] if scenario.platform.enabled else 0.0
+            if not scenario.platform.enabled:
+                env[dyn.E_PLAT : dyn.E_PLAT + 3] = 0.0
+            tick += 1
+        if step % steps_per_record == 0:
+            k = step // steps_per_record
+            if k < n_rec:
+                record(k, t)
+                n_recorded = k + 1
+        if step >= n_steps_total:
+            break
+        # advance to the next controller tick or record instant
+        nxt = min(
+            (step // steps_per_tick + 1) * steps_per_tick,
+            (step // steps_per_record + 1) * steps_per_record,
+            n_steps_total,
+        )
+        flags, tension, td = dyn.advance(
+            x, cmd, p, env, h, nxt - step, t, impulses, gusts, wind
+        )
+        step = nxt
+        t = step * h
+        if flags & (dyn.FLAG_TOUCHDOWN_PLATFORM | dyn.FLAG_TOUCHDOWN_GROUND):
+            kind = (
+                "touchdown_platform" if flags & dyn.FLAG_TOUCHDOWN_PLATFORM else "touchdown_ground"
+            )
+            speed = float(np.linalg.norm(td[2:5]))
+            events.append(
+                Event(t, kind, f"offset ({td[0]:+.3f}, {td[1]:+.3f}) m, speed {speed:.2f} m/s", tuple(td))
+            )
+        if flags & dyn.FLAG_END_STOP and not end_stop_seen:
+            end_stop_seen = True
+            events.append(Event(t, "end_stop", f"spool end stop at l = {x[3]:.3f} m", (x[3],)))
+        if flags & dyn.FLAG_SLACK:
+            if slack_since is None:
+                slack_since = t
+                events.append(Event(t, "cable_slack", f"tension {tension:.3f} N", (tension,)))
+        else:
+            slack_since = None
+        stop: tuple[RunStatus, str] | None = None
+        if flags & dyn.FLAG_NONFINITE:
+            stop = (RunStatus.DIVERGED, "state became non-finite")
+        elif slack_since is not None and t - slack_since > SLACK_TOLERANCE_S:
+            stop = (RunStatus.CABLE_SLACK, f"cable slack for more than {SLACK_TOLERANCE_S} s")
+        elif x[PAYLOAD_MODE] == PAYLOAD_ON_CABLE and max(abs(x[4]), abs(x[5])) > SWING_LIMIT_RAD:
+            stop = (RunStatus.LIMIT, f"swing beyond {math.degrees(SWING_LIMIT_RAD):.0f} deg")
+        elif flags & dyn.FLAG_QUAD_GROUND:
+            stop = (RunStatus.GROUND_CONTACT, "quadrotor reached the ground")
+        elif flags & dyn.FLAG_CONTACT_ATTACHED:
+            stop = (RunStatus.GROUND_CONTACT, "payload hit a surface while on the cable")
+        else:
+            ref_now = ref_rec[min(step // steps_per_record, n_rec - 1)]
+            if np.max(np.abs(x[0:3] - ref_now[0:3])) > DIVERGENCE_ERROR_M:
+                stop = (RunStatus.DIVERGED, f"tracking error beyond {DIVERGENCE_ERROR_M} m")
+        if stop is not None:
+            status, reason = stop
+            events.append(Event(t, "stop", f"{status.value}: {reason}"))
+            k = step // steps_per_record
+            if step % steps_per_record and k + 1 < n_rec:
+                k += 1
+            if k < n_rec:
+                record(k, t)
+                t_rec[k] = t
+                n_recorded = k + 1
+            break
+        if progress is not None:
+            frac = step / n_steps_total
+            if frac - last_progress >= 0.01:
+                progress(frac)
+                last_progress = frac
+
+    n = n_recorded
+    columns: dict[str, np.ndarray] = {"t": t_rec[:n].copy()}
+    for i, name in enumerate(STATE_COLUMNS):
+        columns[name] = state_rows[:n, i].copy()
+    for i, name in enumerate(REFERENCE_COLUMNS):
+        columns[name] = ref_rec[:n, i].copy()
+    for i, name in enumerate(CONTROL_COLUMNS):
+        columns[name] = ctrl_rows[:n, i].copy()
+    for i, name in enumerate(ESTIMATE_COLUMNS):
+        columns[name] = est_rows[:n, i].copy()
+    if sensor is not None:
+        for i, name in enumerate(MEASUREMENT_COLUMNS):
+            columns[name] = meas_rows[:n, i].copy()
+    if not scenario.platform.enabled:
+        for name in ("x_m", "y_m", "z_m", "x_m_dot", "y_m_dot"):
+            del columns[name]
+    if progress is not None:
+        progress(1.0)
+    return SimResult(
+        status=status,
+        reason=reason,
+        scenario=scenario,
+        controller=ctrl.name,
+        seed=seed,
+        columns=columns,
+        events=events,
+        final_state=x.copy(),
+    )
