@@ -1,0 +1,1 @@
+"""Flight-log analysis: the metrics of the paper's Tables II and III."""

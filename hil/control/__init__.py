@@ -1,4 +1,4 @@
-"""Controllers: the adaptive tracking law (16)-(17), the PD and LQR baselines, attitude (18)-(19)."""
+"""Controllers: adaptive (16)-(17), the PD and LQR baselines, attitude (18)-(19)."""
 
 from hil.control.controllers import (
     CONTROLLER_NAMES,

@@ -1,4 +1,6 @@
-"""The control laws as compiled kernels over packed vectors (one code path for single and batch runs).
+"""The control laws as compiled kernels over packed vectors.
+
+One code path for single and batch runs.
 
 Readings of the printed formulas (DESIGN.md §5), each a choice made here:
 
@@ -73,7 +75,7 @@ O_F, O_TAU, O_FL, O_FXI = 0, 1, 4, 5
 O_SIZE = 8
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def adaptive_outer(y, ref, G, S, u):  # pragma: no cover - compiled
     """u = [f_xi, f_l] of (16) and the update (17) of omega_hat (in S)."""
     M = G[G_M]
@@ -121,7 +123,7 @@ def adaptive_outer(y, ref, G, S, u):  # pragma: no cover - compiled
             S[S_OMEGA_HAT + j] -= dt * G[G_GAMMA + j] * phi[j] * ed[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def linear_outer(y, G, S, u):  # pragma: no cover - compiled
     """u of the PD / LQR regulators of Section IV-C, to the final point p_d."""
     M = G[G_M]
@@ -139,7 +141,7 @@ def linear_outer(y, G, S, u):  # pragma: no cover - compiled
         u[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quat_to_rot(qw, qx, qy, qz):  # pragma: no cover - compiled
     """Rotation matrix (body to world) of a unit quaternion (w, x, y, z)."""
     R = np.empty((3, 3))
@@ -155,7 +157,29 @@ def quat_to_rot(qw, qx, qy, qz):  # pragma: no cover - compiled
     return R
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _at_b(A, B):  # pragma: no cover - compiled
+    """A^T B for 3x3 matrices (explicit loops: no BLAS call on the hot path)."""
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
+    return C
+
+
+@njit(cache=True, error_model="numpy")
+def _mv(A, v):  # pragma: no cover - compiled
+    """A v for a 3x3 matrix."""
+    return np.array(
+        [
+            A[0, 0] * v[0] + A[0, 1] * v[1] + A[0, 2] * v[2],
+            A[1, 0] * v[0] + A[1, 1] * v[1] + A[1, 2] * v[2],
+            A[2, 0] * v[0] + A[2, 1] * v[1] + A[2, 2] * v[2],
+        ]
+    )
+
+
+@njit(cache=True, error_model="numpy")
 def attitude(y, fxi, G, S, out):  # pragma: no cover - compiled
     """Thrust (18) and torque (19) for the desired force f_xi; writes [f, tau] into out."""
     R = quat_to_rot(y[Y_QUAT], y[Y_QUAT + 1], y[Y_QUAT + 2], y[Y_QUAT + 3])
@@ -184,7 +208,7 @@ def attitude(y, fxi, G, S, out):  # pragma: no cover - compiled
         for i in range(3):
             for j in range(3):
                 Rp[i, j] = S[S_RD_PREV + 3 * i + j]
-        A = Rp.T @ Rd
+        A = _at_b(Rp, Rd)
         omd[0] = 0.5 * (A[2, 1] - A[1, 2]) / dt
         omd[1] = 0.5 * (A[0, 2] - A[2, 0]) / dt
         omd[2] = 0.5 * (A[1, 0] - A[0, 1]) / dt
@@ -195,11 +219,12 @@ def attitude(y, fxi, G, S, out):  # pragma: no cover - compiled
             S[S_RD_PREV + 3 * i + j] = Rd[i, j]
         S[S_OMD_PREV + i] = omd[i]
     S[S_HAS_PREV] = 1.0
-    E = Rd.T @ R - R.T @ Rd
+    RdtR = _at_b(Rd, R)
+    RtRd = _at_b(R, Rd)
+    E = RdtR - RtRd
     eR = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
-    RtRd = R.T @ Rd
-    w = RtRd @ omd
-    wd = RtRd @ omd_dot
+    w = _mv(RtRd, omd)
+    wd = _mv(RtRd, omd_dot)
     Om = np.array([y[Y_OMEGA], y[Y_OMEGA + 1], y[Y_OMEGA + 2]])
     eOm = Om - w
     Jw = np.array([G[G_J] * w[0], G[G_J + 1] * w[1], G[G_J + 2] * w[2]])
@@ -217,7 +242,7 @@ def attitude(y, fxi, G, S, out):  # pragma: no cover - compiled
     out[O_F] = f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def control_step(y, ref, G, S, out):  # pragma: no cover - compiled
     """One controller tick: outer law (adaptive (16)-(17), PD or LQR), then (18)-(19).
 

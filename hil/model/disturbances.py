@@ -27,7 +27,9 @@ class Impulse:
 
     def __post_init__(self) -> None:
         if self.target not in _TARGETS:
-            raise ParamError(f"impulse.target: must be one of {sorted(_TARGETS)}, got {self.target!r}")
+            raise ParamError(
+                f"impulse.target: must be one of {sorted(_TARGETS)}, got {self.target!r}"
+            )
         if len(self.force) != 3:
             raise ParamError(f"impulse.force: expected 3 numbers, got {list(self.force)}")
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
@@ -69,8 +71,10 @@ def pack_gusts(gusts: tuple[Gust, ...] | list[Gust]) -> np.ndarray:
     return table
 
 
-@njit(cache=True)
-def apply_disturbances(env, t, impulses, gusts, wind, e_wind, e_fquad, e_fpayload):  # pragma: no cover
+@njit(cache=True, error_model="numpy")
+def apply_disturbances(
+    env, t, impulses, gusts, wind, e_wind, e_fquad, e_fpayload
+):  # pragma: no cover
     """Write the wind velocity and the external forces at time t into the packed env."""
     for i in range(3):
         env[e_wind + i] = wind[i]

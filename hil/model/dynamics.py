@@ -73,6 +73,8 @@ FLAG_CONTACT_ATTACHED = 16  # the payload hit the ground or the platform while s
 FLAG_QUAD_GROUND = 32  # the quadrotor reached the ground
 FLAG_NONFINITE = 64  # the state is no longer finite
 
+END_STOP_RATE_EPS = 1e-9  # |l_dot| below this counts as resting on a spool end stop (m/s)
+
 # Packed environment for one step: platform pose and motion, footprint, ground height, wind,
 # external forces on quadrotor and payload.
 E_PLAT = 0  # x_m, y_m, z_m (top surface) at the start of the step
@@ -89,8 +91,8 @@ TD_DX, TD_DY, TD_VREL = 0, 1, 2  # offset from the platform centre, relative vel
 TD_SIZE = 5
 
 
-@njit(cache=True, fastmath=False)
-def _outer_accel_kernel(q, qd, F, f_l, p, env, out):  # pragma: no cover - compiled
+@njit(cache=True, error_model="numpy")
+def _outer_accel_kernel(q, qd, F0, F1, F2, f_l, p, env, out):  # pragma: no cover - compiled
     """q_ddot of (7) for the attached payload; also returns the cable tension."""
     M = p[P_M]
     m = p[P_m]
@@ -122,9 +124,9 @@ def _outer_accel_kernel(q, qd, F, f_l, p, env, out):  # pragma: no cover - compi
     fp1 = -dp * (vp1 - wy) + env[E_FPAYLOAD + 1]
     fp2 = -dp * (vp2 - wz) + env[E_FPAYLOAD + 2]
     # R1 (xi rows) and R2 (eta rows)
-    r10 = F[0] - dx * (qd[0] - wx) + env[E_FQUAD] + fp0 - m * jd0
-    r11 = F[1] - dy * (qd[1] - wy) + env[E_FQUAD + 1] + fp1 - m * jd1
-    r12 = F[2] - dz * (qd[2] - wz) + env[E_FQUAD + 2] + fp2 - (M + m) * g - m * jd2
+    r10 = F0 - dx * (qd[0] - wx) + env[E_FQUAD] + fp0 - m * jd0
+    r11 = F1 - dy * (qd[1] - wy) + env[E_FQUAD + 1] + fp1 - m * jd1
+    r12 = F2 - dz * (qd[2] - wz) + env[E_FQUAD + 2] + fp2 - (M + m) * g - m * jd2
     # J^T (f_p - m g e3 - m Jdot eta)
     h0 = fp0 - m * jd0
     h1 = fp1 - m * jd1
@@ -147,7 +149,7 @@ def _outer_accel_kernel(q, qd, F, f_l, p, env, out):  # pragma: no cover - compi
     return dl * ld - f_l
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _thrust_dir(x):  # pragma: no cover - compiled
     """R e3 from the attitude quaternion (w, x, y, z)."""
     qw, qx, qy, qz = x[IQW], x[IQW + 1], x[IQW + 2], x[IQW + 3]
@@ -156,7 +158,7 @@ def _thrust_dir(x):  # pragma: no cover - compiled
     return s * (qx * qz + qw * qy), s * (qy * qz - qw * qx), 1.0 - s * (qx * qx + qy * qy)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover - compiled
     """dx/dt of the full hybrid state for the command cmd = [f, tau_x, tau_y, tau_z, f_l].
 
@@ -168,10 +170,7 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     g = p[P_g]
     f = cmd[0]
     r0, r1, r2 = _thrust_dir(x)
-    F = np.empty(3)
-    F[0] = f * r0
-    F[1] = f * r1
-    F[2] = f * r2
+    F0, F1, F2 = f * r0, f * r1, f * r2
     mode = x[PAYLOAD_MODE]
     q = x[0:6]
     qd = x[6:12]
@@ -180,16 +179,16 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     for i in range(6):
         dx_out[i] = qd[i]
     if mode == PAYLOAD_ON_CABLE:
-        tension = _outer_accel_kernel(q, qd, F, cmd[4], p, env, accel_tmp)
+        tension = _outer_accel_kernel(q, qd, F0, F1, F2, cmd[4], p, env, accel_tmp)
         l, ld = q[3], qd[3]
         lmin, lmax = p[P_LMIN], p[P_LMAX]
-        pushing_out = l >= lmax and ld >= 0.0 and accel_tmp[3] > 0.0
-        pushing_in = l <= lmin and ld <= 0.0 and accel_tmp[3] < 0.0
+        pushing_out = l >= lmax and ld >= -END_STOP_RATE_EPS and accel_tmp[3] > 0.0
+        pushing_in = l <= lmin and ld <= END_STOP_RATE_EPS and accel_tmp[3] < 0.0
         if pushing_out or pushing_in:
             # The end stop adds the force lam on the l row that keeps l_ddot = 0; q_ddot is
             # affine in f_l, so one more evaluation gives the response to a unit force.
             resp = np.empty(6)
-            _outer_accel_kernel(q, qd, F, cmd[4] + 1.0, p, env, resp)
+            _outer_accel_kernel(q, qd, F0, F1, F2, cmd[4] + 1.0, p, env, resp)
             s = resp[3] - accel_tmp[3]
             lam = -accel_tmp[3] / s
             for i in range(6):
@@ -205,9 +204,9 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     else:
         # Quadrotor alone; the winch holds the (now empty) cable, swing angles are frozen.
         w0, w1, w2 = env[E_WIND], env[E_WIND + 1], env[E_WIND + 2]
-        dx_out[6] = (F[0] - p[P_DX] * (qd[0] - w0) + env[E_FQUAD]) / M
-        dx_out[7] = (F[1] - p[P_DX + 1] * (qd[1] - w1) + env[E_FQUAD + 1]) / M
-        dx_out[8] = (F[2] - p[P_DX + 2] * (qd[2] - w2) + env[E_FQUAD + 2]) / M - g
+        dx_out[6] = (F0 - p[P_DX] * (qd[0] - w0) + env[E_FQUAD]) / M
+        dx_out[7] = (F1 - p[P_DX + 1] * (qd[1] - w1) + env[E_FQUAD + 1]) / M
+        dx_out[8] = (F2 - p[P_DX + 2] * (qd[2] - w2) + env[E_FQUAD + 2]) / M - g
         for i in range(3, 6):
             dx_out[i] = 0.0
             dx_out[6 + i] = 0.0
@@ -222,7 +221,8 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
             for i in range(3):
                 dx_out[IP_PAYLOAD + i] = x[IV_PAYLOAD + i]
                 dx_out[IV_PAYLOAD + i] = 0.0
-    # inner loop (8)-(9): q_dot = 1/2 q (x) [0, Omega]; J Omega_dot = tau - Omega x J Omega - D Omega
+    # inner loop (8)-(9): q_dot = 1/2 q (x) [0, Omega];
+    # J Omega_dot = tau - Omega x J Omega - D_Omega Omega
     qw, qx, qy, qz = x[IQW], x[IQW + 1], x[IQW + 2], x[IQW + 3]
     ox, oy, oz = x[IOMEGA], x[IOMEGA + 1], x[IOMEGA + 2]
     dx_out[IQW] = 0.5 * (-qx * ox - qy * oy - qz * oz)
@@ -238,7 +238,7 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     return tension, stop
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sync_payload(x):  # pragma: no cover - compiled
     """Set the payload position and velocity from q, qdot (payload on the cable)."""
     l = x[3]
@@ -254,21 +254,22 @@ def _sync_payload(x):  # pragma: no cover - compiled
     x[IV_PAYLOAD + 2] = x[IQDOT + 2] + ld * u2 + l * (tx * sx * cy + ty * cx * sy)
 
 
-@njit(cache=True)
-def rk4_step(x, cmd, p, env, h, t_since_tick, td_info):  # pragma: no cover - compiled
+@njit(cache=True, error_model="numpy")
+def rk4_step(x, cmd, p, env, h, t_since_tick, td_info, work):  # pragma: no cover - compiled
     """Advance the hybrid state x in place by one RK4 step of length h; return the step flags.
 
     The quaternion is renormalised after the step so that R stays a rotation; the spool end
     stops clamp l to [l_min, l_max]; a released payload that crosses the platform top inside its
     footprint (or the ground) touches down and ``td_info`` gets the offset and relative velocity.
+    ``work`` is a (6, STATE_SIZE) scratch array.
     """
     n = STATE_SIZE
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xt = np.empty(n)
-    tmp = np.empty(6)
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    xt = work[4]
+    tmp = work[5, 0:6]
     _derivative_kernel(x, cmd, p, env, k1, tmp)
     for i in range(n):
         xt[i] = x[i] + 0.5 * h * k1[i]
@@ -295,18 +296,34 @@ def rk4_step(x, cmd, p, env, h, t_since_tick, td_info):  # pragma: no cover - co
     ground = env[E_GROUND_Z]
     if mode == PAYLOAD_ON_CABLE:
         lmin, lmax = p[P_LMIN], p[P_LMAX]
+        hit = False
         if x[3] >= lmax:
             x[3] = lmax
-            if x[IQDOT + 3] > 0.0:
-                x[IQDOT + 3] = 0.0
+            hit = x[IQDOT + 3] > 0.0
             flags |= FLAG_END_STOP
         elif x[3] <= lmin:
             x[3] = lmin
-            if x[IQDOT + 3] < 0.0:
-                x[IQDOT + 3] = 0.0
+            hit = x[IQDOT + 3] < 0.0
             flags |= FLAG_END_STOP
+        if hit:
+            # Inelastic stop: the impulse on the l row that zeroes l_dot, applied through the
+            # whole inertia, qdot+ = qdot- - l_dot- / (Mc^-1)_ll * Mc^-1 e_l (momentum kept).
+            # Mc^-1 e_l is the acceleration response to a unit f_l (q_ddot is affine in f_l).
+            a0 = np.empty(6)
+            a1 = np.empty(6)
+            r0_, r1_, r2_ = _thrust_dir(x)
+            f0, f1, f2 = cmd[0] * r0_, cmd[0] * r1_, cmd[0] * r2_
+            _outer_accel_kernel(x[0:6], x[6:12], f0, f1, f2, cmd[4], p, env, a0)
+            _outer_accel_kernel(x[0:6], x[6:12], f0, f1, f2, cmd[4] + 1.0, p, env, a1)
+            scale = x[IQDOT + 3] / (a1[3] - a0[3])
+            for i in range(6):
+                x[IQDOT + i] -= scale * (a1[i] - a0[i])
+            x[IQDOT + 3] = 0.0
         _sync_payload(x)
-        tension, stop = _derivative_kernel(x, cmd, p, env, k1, tmp)
+        tension = p[P_DX + 3] * x[IQDOT + 3] - cmd[4]
+        stop = False
+        if x[3] >= lmax or x[3] <= lmin:  # on a stop the reaction adds to the tension
+            tension, stop = _derivative_kernel(x, cmd, p, env, k1, tmp)
         if tension < 0.0:
             flags |= FLAG_SLACK
         if stop:
@@ -349,7 +366,7 @@ def rk4_step(x, cmd, p, env, h, t_since_tick, td_info):  # pragma: no cover - co
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind):  # pragma: no cover - compiled
     """Advance x by n_steps RK4 steps from time t0 under a constant command (zero-order hold).
 
@@ -360,9 +377,10 @@ def advance(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind):  # pragma: n
     td = np.full(TD_SIZE, np.nan)
     td_step = np.full(TD_SIZE, np.nan)
     flags = 0
+    work = np.empty((6, STATE_SIZE))
     for k in range(n_steps):
         apply_disturbances(env, t0 + k * h, impulses, gusts, wind, E_WIND, E_FQUAD, E_FPAYLOAD)
-        fk = rk4_step(x, cmd, p, env, h, k * h, td_step)
+        fk = rk4_step(x, cmd, p, env, h, k * h, td_step, work)
         if (fk & (FLAG_TOUCHDOWN_PLATFORM | FLAG_TOUCHDOWN_GROUND)) and math.isnan(td[0]):
             for i in range(TD_SIZE):
                 td[i] = td_step[i]
@@ -414,7 +432,9 @@ def outer_loop_accel(
     _outer_accel_kernel(
         np.ascontiguousarray(q, dtype=float),
         np.ascontiguousarray(qdot, dtype=float),
-        F,
+        float(F[0]),
+        float(F[1]),
+        float(F[2]),
         float(force[3]),
         params.to_array(),
         _env(wind, f_ext_quad, f_ext_payload),
@@ -461,7 +481,7 @@ def _mass_matrix_partials(q: np.ndarray, params: PlantParams) -> list[np.ndarray
     l = q[3]
     sx, cx = np.sin(q[4]), np.cos(q[4])
     sy, cy = np.sin(q[5]), np.cos(q[5])
-    u, ux, uy = _jacobian_parts(q)
+    _, ux, uy = _jacobian_parts(q)
     uxx = np.array([-sx * cy, 0.0, cx * cy])
     uxy = np.array([-cx * sy, 0.0, -sx * sy])
     uyy = np.array([-sx * cy, -sy, cx * cy])

@@ -72,7 +72,9 @@ class PlantParams:
             if not (v >= 0.0 and math.isfinite(v)):
                 raise ParamError(f"D_Omega[{i}]: must be >= 0, got {v}")
         if not 0.0 < self.l_min < self.l_max:
-            raise ParamError(f"l_min, l_max: need 0 < l_min < l_max, got {self.l_min}, {self.l_max}")
+            raise ParamError(
+                f"l_min, l_max: need 0 < l_min < l_max, got {self.l_min}, {self.l_max}"
+            )
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str = "params") -> PlantParams:
@@ -80,7 +82,9 @@ class PlantParams:
         known = {f.name for f in fields(cls)} - {"extra"}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ParamError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
+            raise ParamError(
+                f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})"
+            )
         try:
             return cls(**data)
         except ParamError as exc:

@@ -8,4 +8,10 @@ from hil.scenario.loader import (
     resolve_scenario_path,
 )
 
-__all__ = ["Scenario", "ScenarioError", "bundled_scenarios", "load_scenario", "resolve_scenario_path"]
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "bundled_scenarios",
+    "load_scenario",
+    "resolve_scenario_path",
+]

@@ -48,9 +48,7 @@ class SimSettings:
                 raise ParamError(f"{name}: must be > 0, got {getattr(self, name)}")
         ratio = self.plant_hz / self.control_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
-            raise ParamError(
-                f"plant_hz/control_hz: must be a whole number >= 1, got {ratio:g}"
-            )
+            raise ParamError(f"plant_hz/control_hz: must be a whole number >= 1, got {ratio:g}")
         rec = self.plant_hz / self.record_hz
         if abs(rec - round(rec)) > 1e-9 or self.record_hz > self.plant_hz:
             raise ParamError(f"plant_hz/record_hz: must be a whole number >= 1, got {rec:g}")
@@ -70,10 +68,10 @@ class SensorSettings:
     """
 
     enabled: bool = False
-    rate_hz: float = 100.0
-    latency_s: float = 0.0
+    rate_hz: float = 200.0
+    latency_s: float = 0.005
     noise_std_m: float = 0.0005
-    rate_filter_s: float = 0.02
+    rate_filter_s: float = 0.01
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
@@ -168,14 +166,24 @@ class Scenario:
 
 # ---------------------------------------------------------------------------------------------
 
-_SECTIONS = {
+_SECTIONS: dict[str, set[str]] = {
     "scenario": {"name", "description", "duration_s", "paper", "default_controller", "ground_z"},
-    "plant": None,  # PlantParams fields
+    "plant": set(),  # PlantParams fields, checked by PlantParams.from_dict
     "model": {"M", "m", "g", "J"},
     "trajectory": {
-        "kind", "p0", "pd", "v_bar", "a_bar", "zeta", "waypoints_xy", "segment_times",
-        "mean_speed", "v_bar_xy", "a_bar_xy", "start_s",
-    },  # fmt: skip
+        "kind",
+        "p0",
+        "pd",
+        "v_bar",
+        "a_bar",
+        "zeta",
+        "waypoints_xy",
+        "segment_times",
+        "mean_speed",
+        "v_bar_xy",
+        "a_bar_xy",
+        "start_s",
+    },
     "controller": {"adaptive", "pd", "lqr"},
     "attitude": {"k_R", "k_Omega", "D_Omega_hat", "yaw_d", "rate_feedforward"},
     "limits": {"f_max", "f_l_max"},
@@ -233,7 +241,9 @@ def _build_trajectory(
         raise ParamError("trajectory.waypoints_xy: missing (needed for kind = 'minsnap')")
     wps = np.asarray(tr["waypoints_xy"], dtype=float)
     if wps.ndim != 2 or wps.shape[1] != 2 or wps.shape[0] < 2:
-        raise ParamError(f"trajectory.waypoints_xy: expected a list of [x, y] pairs, got {wps.tolist()}")
+        raise ParamError(
+            f"trajectory.waypoints_xy: expected a list of [x, y] pairs, got {wps.tolist()}"
+        )
     seg = tr.get("segment_times")
     minsnap = MinSnapTrajectory(
         wps,
@@ -265,7 +275,7 @@ def _controller_config(kind: str, table: dict[str, Any]) -> ControllerConfig:
 
 
 def _section(cls: type, table: dict[str, Any], name: str) -> Any:
-    _check_keys(name, table, _SECTIONS[name] or set())
+    _check_keys(name, table, _SECTIONS[name])
     data = {k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()}
     try:
         return cls(**data)
@@ -299,7 +309,9 @@ def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = 
     controllers = {kind: _controller_config(kind, table) for kind, table in ctrl.items()}
     if not controllers:
         raise ParamError("controller: at least one of [controller.adaptive|pd|lqr] is needed")
-    default = head.get("default_controller", "adaptive" if "adaptive" in controllers else next(iter(controllers)))
+    default = head.get(
+        "default_controller", "adaptive" if "adaptive" in controllers else next(iter(controllers))
+    )
     if default not in controllers:
         raise ParamError(
             f"scenario.default_controller: {default!r} has no [controller.{default}] table"
@@ -365,7 +377,7 @@ def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = 
         platform=platform,
         release=release,
         impulses=tuple(impulses),
-        wind=wind,  # type: ignore[arg-type]
+        wind=wind,
         gusts=tuple(gusts),
         ground_z=float(head.get("ground_z", 0.0)),
         paper_ref=str(head.get("paper", "")),
@@ -383,7 +395,9 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     for candidate in (SCENARIO_DIR / path.name, SCENARIO_DIR / f"{path.name}.toml"):
         if candidate.exists():
             return candidate
-    raise ScenarioError(f"{name_or_path}: no such scenario file (bundled: {', '.join(bundled_scenarios())})")
+    raise ScenarioError(
+        f"{name_or_path}: no such scenario file (bundled: {', '.join(bundled_scenarios())})"
+    )
 
 
 def bundled_scenarios() -> list[str]:

@@ -9,9 +9,12 @@ import numpy as np
 
 
 class ReleaseLimits(Protocol):
-    d_r: float
-    max_swing_deg: float
-    max_relative_speed: float
+    @property
+    def d_r(self) -> float: ...
+    @property
+    def max_swing_deg(self) -> float: ...
+    @property
+    def max_relative_speed(self) -> float: ...
 
 
 def release_condition(

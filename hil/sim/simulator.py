@@ -27,6 +27,7 @@ from hil.model.state import (
     STATE_SIZE,
     initial_state,
 )
+from hil.recording.messages import Event
 from hil.recording.schema import (
     CONTROL_COLUMNS,
     ESTIMATE_COLUMNS,
@@ -52,16 +53,6 @@ class RunStatus(enum.Enum):
     CABLE_SLACK = "CABLE_SLACK"  # tension < 0 for longer than SLACK_TOLERANCE_S
     LIMIT = "LIMIT"  # swing beyond SWING_LIMIT_RAD (Assumption 2)
     GROUND_CONTACT = "GROUND_CONTACT"  # quadrotor, or the payload still on the cable, hit a surface
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something that happened at time t (s): kind, a human detail and numbers."""
-
-    t: float
-    kind: str
-    detail: str = ""
-    values: tuple[float, ...] = ()
 
 
 @dataclass
@@ -227,9 +218,13 @@ def simulate(
                 and x[PAYLOAD_MODE] == PAYLOAD_ON_CABLE
                 and t >= scenario.release.earliest_s
             ):
-                p_pay = sensor.last_markers[1] if sensor is not None else x[IP_PAYLOAD : IP_PAYLOAD + 3]
+                p_pay = (
+                    sensor.last_markers[1] if sensor is not None else x[IP_PAYLOAD : IP_PAYLOAD + 3]
+                )
                 v_rel = x[IV_PAYLOAD : IV_PAYLOAD + 3] - np.array([pf[3], pf[4], 0.0])
-                if release_condition(p_pay, pf[0:3], scenario.platform.size, scenario.release, x[4:6], v_rel):
+                if release_condition(
+                    p_pay, pf[0:3], scenario.platform.size, scenario.release, x[4:6], v_rel
+                ):
                     x[PAYLOAD_MODE] = PAYLOAD_FREE
                     ctrl.release()
                     events.append(
@@ -258,9 +253,7 @@ def simulate(
             (step // steps_per_record + 1) * steps_per_record,
             n_steps_total,
         )
-        flags, tension, td = dyn.advance(
-            x, cmd, p, env, h, nxt - step, t, impulses, gusts, wind
-        )
+        flags, tension, td = dyn.advance(x, cmd, p, env, h, nxt - step, t, impulses, gusts, wind)
         step = nxt
         t = step * h
         if flags & (dyn.FLAG_TOUCHDOWN_PLATFORM | dyn.FLAG_TOUCHDOWN_GROUND):
@@ -269,7 +262,12 @@ def simulate(
             )
             speed = float(np.linalg.norm(td[2:5]))
             events.append(
-                Event(t, kind, f"offset ({td[0]:+.3f}, {td[1]:+.3f}) m, speed {speed:.2f} m/s", tuple(td))
+                Event(
+                    t,
+                    kind,
+                    f"offset ({td[0]:+.3f}, {td[1]:+.3f}) m, speed {speed:.2f} m/s",
+                    tuple(td),
+                )
             )
         if flags & dyn.FLAG_END_STOP and not end_stop_seen:
             end_stop_seen = True

@@ -1,0 +1,104 @@
+"""The paper's metrics: Table II (swing angles, degrees) and Table III (tracking errors, metres).
+
+Window: every sample from the start of the trajectory (t >= 0) to the end of the flight while the
+payload hangs on the cable (``payload_mode == 0``; nothing after the release). Maxima are of the
+absolute value, RMS is sqrt(mean(v^2)) over the samples of the window (uniform sampling assumed,
+as the recordings are). Tracking errors are e = alpha - alpha_d against the desired trajectory.
+A metric whose columns the frame lacks is absent from the result.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import polars as pl
+
+TABLE2_KEYS = ("theta_x_max_deg", "theta_y_max_deg", "theta_x_rms_deg", "theta_y_rms_deg")
+TABLE3_KEYS = tuple(f"e_{a}_{s}" for s in ("max", "rms") for a in "xyzl")
+METRIC_KEYS = TABLE2_KEYS + TABLE3_KEYS
+
+
+def metric_window(frame: pl.DataFrame) -> pl.DataFrame:
+    """The rows the metrics are computed over (see the module docstring)."""
+    mask = pl.col("t") >= 0.0
+    if "payload_mode" in frame.columns:
+        mask = mask & (pl.col("payload_mode") == 0.0)
+    return frame.filter(mask)
+
+
+def _max_rms(values: np.ndarray) -> tuple[float, float]:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return math.nan, math.nan
+    return float(np.max(np.abs(v))), float(np.sqrt(np.mean(v * v)))
+
+
+def flight_metrics(frame: pl.DataFrame) -> dict[str, float]:
+    """Table II and Table III metrics of one flight (keys: METRIC_KEYS, where computable)."""
+    win = metric_window(frame)
+    out: dict[str, float] = {}
+    for axis in ("x", "y"):
+        col = f"theta_{axis}"
+        if col in win.columns:
+            mx, rms = _max_rms(np.degrees(win[col].to_numpy()))
+            if math.isfinite(mx):
+                out[f"theta_{axis}_max_deg"] = mx
+                out[f"theta_{axis}_rms_deg"] = rms
+    for axis in ("x", "y", "z", "l"):
+        if axis in win.columns and f"{axis}_d" in win.columns:
+            e = win[axis].to_numpy() - win[f"{axis}_d"].to_numpy()
+            mx, rms = _max_rms(e)
+            if math.isfinite(mx):
+                out[f"e_{axis}_max"] = mx
+                out[f"e_{axis}_rms"] = rms
+    return {k: out[k] for k in METRIC_KEYS if k in out}
+
+
+# The paper's printed values (Exp I-T1): Table II per controller, Table III for the proposed one.
+PAPER_TABLES: dict[str, dict[str, dict[str, float]]] = {
+    "Exp I-T1": {
+        "adaptive": {
+            "theta_x_max_deg": 8.5652, "theta_y_max_deg": 8.4102,
+            "theta_x_rms_deg": 2.4279, "theta_y_rms_deg": 2.3591,
+            "e_x_max": 0.2036, "e_y_max": 0.1771, "e_z_max": 0.0810, "e_l_max": 0.0411,
+            "e_x_rms": 0.0586, "e_y_rms": 0.0523, "e_z_rms": 0.0291, "e_l_rms": 0.0077,
+        },
+        "lqr": {
+            "theta_x_max_deg": 23.6697, "theta_y_max_deg": 25.2789,
+            "theta_x_rms_deg": 5.8479, "theta_y_rms_deg": 6.4155,
+        },
+        "pd": {
+            "theta_x_max_deg": 27.5882, "theta_y_max_deg": 30.3067,
+            "theta_x_rms_deg": 8.4733, "theta_y_rms_deg": 8.7156,
+        },
+    },
+}  # fmt: skip
+
+
+def paper_values(paper_ref: str, controller: str) -> dict[str, float]:
+    """The paper's printed metrics for a scenario and controller ({} when it prints none)."""
+    return PAPER_TABLES.get(paper_ref, {}).get(controller, {})
+
+
+def metrics_table_markdown(rows: list[tuple[str, dict[str, float], dict[str, float]]]) -> str:
+    """A markdown table: one row per (label, ours, paper) with 'ours (paper)' cells."""
+    header = "| flight | " + " | ".join(METRIC_KEYS) + " |"
+    sep = "|---|" + "---|" * len(METRIC_KEYS)
+    lines = [header, sep]
+    for label, ours, paper in rows:
+        cells = []
+        for k in METRIC_KEYS:
+            if k not in ours:
+                cells.append("—")
+            elif k in paper:
+                cells.append(f"{ours[k]:.4f} ({paper[k]:.4f})")
+            else:
+                cells.append(f"{ours[k]:.4f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def metrics_json(metrics: dict[str, float]) -> str:
+    return json.dumps(metrics, sort_keys=True)

@@ -1,0 +1,304 @@
+"""The ``hil`` command line: thin wrappers over the library functions.
+
+Errors print one line on stderr and exit non-zero (2 for unusable input); ``--debug`` shows the
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+EXIT_FAIL = 1
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit code attached."""
+
+    def __init__(self, message: str, code: int = EXIT_USAGE) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@contextmanager
+def _progress(label: str, enabled: bool) -> Iterator[Callable[[float], None]]:
+    """A rich progress bar on stderr; yields a callback taking the fraction done."""
+    if not enabled:
+        yield lambda _frac: None
+        return
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(),
+        transient=True,
+    ) as bar:
+        task = bar.add_task(label, total=1.0)
+        yield lambda frac: bar.update(task, completed=frac)
+
+
+def run_sim(
+    scenario_name: str,
+    controller: str | None,
+    out: Path | None,
+    seed: int | None = None,
+    sensor: bool | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> dict[str, Any]:
+    """Fly a scenario, write its recording and return the summary the CLI prints."""
+    from dataclasses import replace
+
+    from analysis.metrics import flight_metrics
+    from hil.scenario import load_scenario
+    from hil.sim import simulate
+    from hil.sim.record import write_sim_result
+
+    scenario = load_scenario(scenario_name)
+    if controller is not None and controller not in scenario.controllers:
+        raise CliError(
+            f"{scenario.source_path}: no [controller.{controller}] table "
+            f"(this scenario has: {', '.join(scenario.controllers)})"
+        )
+    if sensor is not None:
+        scenario = replace(scenario, sensor=replace(scenario.sensor, enabled=sensor))
+    result = simulate(scenario, controller, seed=seed, progress=progress)
+    path = out or Path("logs") / f"{scenario.name}_{result.controller}.mcap"
+    frame = write_sim_result(path, result)
+    summary: dict[str, Any] = {
+        "status": result.status.value,
+        "reason": result.reason,
+        "scenario": scenario.name,
+        "controller": result.controller,
+        "seed": result.seed,
+        "log": str(path),
+        "duration_s": result.t_end,
+        "final_error": [float(v) for v in result.final_error],
+        "metrics": flight_metrics(frame),
+        "events": [{"t": e.t, "kind": e.kind, "detail": e.detail} for e in result.events],
+    }
+    if scenario.release.enabled:
+        summary["landing"] = result.landing()
+    return summary
+
+
+def _print_sim_summary(summary: dict[str, Any]) -> None:
+    m = summary["metrics"]
+    fe = summary["final_error"]
+    print(
+        f"{summary['scenario']} / {summary['controller']}: "
+        f"{summary['status']} ({summary['reason']})"
+    )
+    print(f"  recording      {summary['log']}")
+    print(f"  final error    x {fe[0]:+.4f}  y {fe[1]:+.4f}  z {fe[2]:+.4f}  l {fe[3]:+.4f} m")
+    if "theta_x_max_deg" in m:
+        print(
+            f"  swing (II)     max {m['theta_x_max_deg']:.3f} / {m['theta_y_max_deg']:.3f} deg, "
+            f"RMS {m['theta_x_rms_deg']:.3f} / {m['theta_y_rms_deg']:.3f} deg (theta_x / theta_y)"
+        )
+    if "e_x_max" in m:
+        mx = " ".join(f"{m[f'e_{a}_max']:.4f}" for a in "xyzl")
+        rms = " ".join(f"{m[f'e_{a}_rms']:.4f}" for a in "xyzl")
+        print(f"  errors (III)   max {mx} m, RMS {rms} m (x y z l)")
+    if "landing" in summary:
+        land = summary["landing"]
+        if land.get("landed_on_platform"):
+            off = land["offset"]
+            print(
+                f"  landing        on the platform, offset ({off[0]:+.3f}, {off[1]:+.3f}) m, "
+                f"touchdown speed {land['touchdown_speed']:.2f} m/s"
+            )
+        else:
+            print(f"  landing        released: {land['released']}, on platform: no")
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    with _progress(f"sim {args.scenario}", not args.json and sys.stderr.isatty()) as cb:
+        summary = run_sim(
+            args.scenario,
+            args.controller,
+            args.out,
+            seed=args.seed,
+            sensor=args.sensor,
+            progress=cb,
+        )
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_sim_summary(summary)
+    return 0 if summary["status"] == "COMPLETE" else EXIT_FAIL
+
+
+DEMO_FLIGHTS = (
+    ("exp1_t1", "adaptive"),
+    ("exp1_t1", "pd"),
+    ("exp1_t1", "lqr"),
+    ("exp2_landing", "adaptive"),
+)
+
+
+def run_demo(out_dir: Path, show_progress: bool = True) -> Path:
+    """Fly exp1_t1 with the three controllers and exp2_landing; write recordings and a report."""
+    from analysis.metrics import metrics_table_markdown, paper_values
+    from hil.scenario import load_scenario
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summaries: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    from rich.progress import Progress
+
+    with Progress(transient=False, disable=not show_progress) as bar:
+        task = bar.add_task("demo flights", total=len(DEMO_FLIGHTS))
+        for scenario, controller in DEMO_FLIGHTS:
+            bar.update(task, description=f"{scenario} / {controller}")
+            path = out_dir / f"{scenario}_{controller}.mcap"
+            summaries.append(run_sim(scenario, controller, path))
+            bar.advance(task)
+    elapsed = time.perf_counter() - t0
+    rows = []
+    for s in summaries:
+        paper_ref = load_scenario(s["scenario"]).paper_ref
+        rows.append(
+            (
+                f"{s['scenario']} {s['controller']}",
+                s["metrics"],
+                paper_values(paper_ref, s["controller"]),
+            )
+        )
+    lines = [
+        "# cablebench demo",
+        "",
+        f"Flown in {elapsed:.1f} s on the lockstep simulator "
+        "(plant RK4 at 1 kHz, controller at 100 Hz).",
+        "",
+        "## Table II / III: ours (paper)",
+        "",
+        "Swing angles in degrees, tracking errors in metres against alpha_d(t). The paper's values",
+        "are from its hardware flights; ours are simulated on the scenario's chosen resistance",
+        "coefficients, so the ordering (adaptive below PD and LQR) is what carries over,",
+        "not the digits.",
+        "",
+        metrics_table_markdown(rows),
+        "",
+        "## Flights",
+        "",
+    ]
+    for s in summaries:
+        fe = ", ".join(f"{v:+.4f}" for v in s["final_error"])
+        lines.append(
+            f"- {s['scenario']} / {s['controller']}: {s['status']}, final error [{fe}] m, "
+            f"recording `{s['log']}`"
+        )
+        if "landing" in s:
+            land = s["landing"]
+            if land.get("landed_on_platform"):
+                lines.append(
+                    f"  - payload released and landed on the platform, offset "
+                    f"({land['offset'][0]:+.3f}, {land['offset'][1]:+.3f}) m, "
+                    f"touchdown speed {land['touchdown_speed']:.2f} m/s"
+                )
+            else:
+                lines.append(f"  - released: {land['released']}; landed on the platform: no")
+    report = out_dir / "report.md"
+    report.write_text("\n".join(lines) + "\n")
+    return report
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    report = run_demo(args.out, show_progress=not args.quiet)
+    print(report.read_text())
+    print(f"Report: {report}")
+    print(f"Recordings: {args.out}/*.mcap")
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from hil.scenario import bundled_scenarios, load_scenario
+
+    for name in bundled_scenarios():
+        sc = load_scenario(name)
+        ctrls = ", ".join(sc.controllers)
+        print(f"{name:18s} {sc.duration_s:6.1f} s  [{ctrls}]  {sc.description}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from hil import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="hil",
+        description="Bench and flight-log toolkit for a quadrotor with a variable-length cable.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("sim", help="fly a scenario in the lockstep simulator and record it")
+    p.add_argument("scenario", help="scenario file or bundled name (see `hil scenarios`)")
+    p.add_argument("--controller", choices=("adaptive", "pd", "lqr"), default=None)
+    p.add_argument(
+        "--out", type=Path, default=None, help="recording path (default logs/NAME_CTRL.mcap)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="seed of the sensor noise (default: scenario's)"
+    )
+    p.add_argument(
+        "--sensor",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="switch the motion-capture model on or off (default: scenario's)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser(
+        "demo", help="fly exp1_t1 (adaptive, PD, LQR) and exp2_landing, write a report"
+    )
+    p.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("scenarios", help="list the bundled scenarios")
+    p.set_defaults(func=cmd_scenarios)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if args.debug:
+            raise
+        from hil.errors import user_error_code
+
+        code = user_error_code(exc)
+        if code is None:
+            print(
+                f"hil: internal error: {type(exc).__name__}: {exc} "
+                "(run with --debug for the traceback)",
+                file=sys.stderr,
+            )
+            return EXIT_FAIL
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"hil: {message}", file=sys.stderr)
+        return code
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    raise SystemExit(main())

@@ -1,0 +1,24 @@
+"""Which exceptions are the user's input at fault (one line, exit 2) rather than a bug."""
+
+from __future__ import annotations
+
+USAGE_ERROR_NAMES = {
+    "CliError",
+    "ScenarioError",
+    "ParamError",
+    "TrajectoryError",
+    "RecordingError",
+    "IngestError",
+}
+
+
+def user_error_code(exc: BaseException) -> int | None:
+    """The exit code for a user-facing error, or None for an unexpected one."""
+    code = getattr(exc, "code", None)
+    if type(exc).__name__ == "CliError" and isinstance(code, int):
+        return code
+    if any(cls.__name__ in USAGE_ERROR_NAMES for cls in type(exc).__mro__):
+        return 2
+    if isinstance(exc, (FileNotFoundError, IsADirectoryError, PermissionError)):
+        return 2
+    return None

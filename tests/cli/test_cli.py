@@ -1,0 +1,91 @@
+"""The `hil` command line: JSON contract, exit codes, one-line errors, metrics consistency."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil.cli import main
+
+METRIC_KEYS = {
+    "theta_x_max_deg", "theta_y_max_deg", "theta_x_rms_deg", "theta_y_rms_deg",
+    "e_x_max", "e_y_max", "e_z_max", "e_l_max", "e_x_rms", "e_y_rms", "e_z_rms", "e_l_rms",
+}  # fmt: skip
+
+
+def test_sim_json_contract(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`hil sim --json` prints one object with status, log, final_error and the 12 metrics."""
+    out = tmp_path / "f.mcap"
+    code = main(["sim", "exp1_t1", "--controller", "lqr", "--out", str(out), "--json"])
+    assert code == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["status"] == "COMPLETE" and data["controller"] == "lqr"
+    assert data["log"] == str(out) and out.stat().st_size > 0
+    assert len(data["final_error"]) == 4 and max(abs(v) for v in data["final_error"]) < 0.01
+    assert set(data["metrics"]) == METRIC_KEYS
+
+
+def test_sim_metrics_equal_those_of_the_recording(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The metrics `hil sim` prints equal those computed from its recording read back."""
+    from analysis.metrics import flight_metrics
+    from hil.recording import read_flight
+
+    out = tmp_path / "landing.mcap"
+    assert main(["sim", "exp2_landing", "--out", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    again = flight_metrics(read_flight(out).frame)
+    assert set(again) == set(printed["metrics"])
+    for key, value in printed["metrics"].items():
+        assert again[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert printed["landing"]["landed_on_platform"] is True
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["sim", "does_not_exist"], "no such scenario file"),
+        (["sim", "sim1_group1", "--controller", "pd"], "no [controller.pd] table"),
+    ],
+)
+def test_errors_are_one_line(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Bad input: exit 2 and a single line on stderr, no traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_bad_scenario_file_exit_code(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A scenario with a negative mass exits 2 naming the file and the key."""
+    from hil.scenario.loader import SCENARIO_DIR
+
+    bad = tmp_path / "neg.toml"
+    bad.write_text((SCENARIO_DIR / "exp1_t1.toml").read_text().replace("M = 1.74", "M = -1.74"))
+    assert main(["sim", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "plant.M: must be > 0" in err and err.count("\n") == 1
+
+
+def test_unknown_controller_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    """argparse rejects an unknown controller name with exit 2."""
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", "exp1_t1", "--controller", "mpc"])
+    assert exc.value.code == 2
+
+
+def test_console_script_runs(tmp_path: Path) -> None:
+    """The installed `hil` entry point runs a scenario end to end in a fresh process."""
+    exe = Path(sys.executable).with_name("hil")
+    out = tmp_path / "s.mcap"
+    proc = subprocess.run(
+        [str(exe), "sim", "exp1_t2", "--out", str(out)], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "COMPLETE" in proc.stdout and out.exists()

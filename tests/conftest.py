@@ -1,0 +1,32 @@
+"""Shared fixtures: flights are simulated once per test session and reused."""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+import pytest
+
+from hil.scenario import Scenario, load_scenario
+from hil.sim import SimResult, simulate
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_REAL = REPO.parent / "shared" / "data" / "real"
+
+
+@cache
+def scenario(name: str) -> Scenario:
+    return load_scenario(name)
+
+
+@cache
+def flight(name: str, controller: str | None = None) -> SimResult:
+    """One simulated flight of a bundled scenario, cached for the session."""
+    return simulate(scenario(name), controller)
+
+
+@pytest.fixture
+def real_data() -> Path:
+    if not SHARED_REAL.is_dir():
+        pytest.skip(f"third-party logs not present at {SHARED_REAL} (a fresh clone has none)")
+    return SHARED_REAL
