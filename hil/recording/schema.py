@@ -91,8 +91,8 @@ STATE_COLUMNS = (
     "x_dot", "y_dot", "z_dot", "l_dot", "theta_x_dot", "theta_y_dot",
     "qw", "qx", "qy", "qz", "omega_x", "omega_y", "omega_z",
     "x_p", "y_p", "z_p", "x_p_dot", "y_p_dot", "z_p_dot", "payload_mode", "tension",
-    "x_m", "y_m", "z_m", "x_m_dot", "y_m_dot",
 )  # fmt: skip
+PLATFORM_COLUMNS = ("x_m", "y_m", "z_m", "x_m_dot", "y_m_dot")
 REFERENCE_COLUMNS = tuple(f"{a}_d{s}" for s in ("", "_dot", "_ddot") for a in AXES4)
 CONTROL_COLUMNS = ("f", "tau_x", "tau_y", "tau_z", "f_l", "f_xi_x", "f_xi_y", "f_xi_z")
 ESTIMATE_COLUMNS = tuple(f"omega_hat_{a}{i}" for a in AXES4 for i in (1, 2))

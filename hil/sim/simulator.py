@@ -32,6 +32,7 @@ from hil.recording.schema import (
     CONTROL_COLUMNS,
     ESTIMATE_COLUMNS,
     MEASUREMENT_COLUMNS,
+    PLATFORM_COLUMNS,
     REFERENCE_COLUMNS,
     STATE_COLUMNS,
 )
@@ -178,6 +179,7 @@ def simulate(
     ctrl_rows = np.full((n_rec, len(CONTROL_COLUMNS)), np.nan)
     est_rows = np.full((n_rec, len(ESTIMATE_COLUMNS)), np.nan)
     meas_rows = np.full((n_rec, len(MEASUREMENT_COLUMNS)), np.nan)
+    plat_rows = np.full((n_rec, len(PLATFORM_COLUMNS)), np.nan)
     events: list[Event] = []
     status, reason = RunStatus.COMPLETE, f"ran {scenario.duration_s:g} s"
 
@@ -200,7 +202,7 @@ def simulate(
             row[3:6] = np.nan  # no cable geometry once released
             row[9:12] = np.nan
         row[26] = tension if on_cable else np.nan
-        row[27:32] = pf
+        plat_rows[k] = pf
         ctrl_rows[k] = out
         est_rows[k] = ctrl.state[0:8]
         if sensor is not None:
@@ -323,9 +325,9 @@ def simulate(
     if sensor is not None:
         for i, name in enumerate(MEASUREMENT_COLUMNS):
             columns[name] = meas_rows[:n, i].copy()
-    if not scenario.platform.enabled:
-        for name in ("x_m", "y_m", "z_m", "x_m_dot", "y_m_dot"):
-            del columns[name]
+    if scenario.platform.enabled:
+        for i, name in enumerate(PLATFORM_COLUMNS):
+            columns[name] = plat_rows[:n, i].copy()
     if progress is not None:
         progress(1.0)
     return SimResult(

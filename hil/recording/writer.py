@@ -1,0 +1,496 @@
+"""Streaming MCAP writer for flight recordings: ros2msg schemas, CDR payloads, one file per flight.
+
+The file follows the MCAP ``ros2`` profile, so Foxglove, rosbags and the mcap readers open it.
+Messages go into zstd-compressed chunks; each chunk is written and the file flushed as soon
+as the chunk is full, so a killed writer loses only the chunk in progress. That chunk holds
+less than ``CHUNK_SIZE_BYTES`` (+ one message) of message records and spans less than
+``FLUSH_INTERVAL_S`` of message stamps; this is the flush bound. Data is flushed to the
+operating system (it survives a killed process, not a power cut).
+
+Records are built with numpy for whole batches of fixed-layout rows (no per-message Python).
+Schemas and channels are written outside the chunks when a topic is first used, metadata at
+the start; the summary (schemas, channels, statistics, chunk and metadata indexes) at close.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import IO
+
+import numpy as np
+import numpy.typing as npt
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+from hil.recording.cdr import NS_PER_S, FixedLayout, check_rows, encode_into, split_stamps
+from hil.recording.messages import (
+    EVENT_MSG,
+    EVENTS_TOPIC,
+    FIXED_TOPICS,
+    Event,
+    encode_event,
+    ros_type,
+    schema_text,
+)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+PROFILE = "ros2"
+LIBRARY = "hil.recording"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+METADATA_NAME = "hil"  # the caller's metadata mapping
+CLOCK_METADATA_NAME = "hil_clock"  # {"start_ns": ...}: stamp of t = 0
+
+# Flush bound: a chunk is written (and the file flushed) once it holds CHUNK_SIZE_BYTES of
+# message records or before it would span FLUSH_INTERVAL_S of stamps, whichever comes first.
+CHUNK_SIZE_BYTES = 32 * 1024
+FLUSH_INTERVAL_S = 0.25
+FLUSH_INTERVAL_NS = int(FLUSH_INTERVAL_S * NS_PER_S)
+
+ZSTD_LEVEL = 3
+_MESSAGE_HEADER_BYTES = 2 + 4 + 8 + 8  # channel_id, sequence, log_time, publish_time
+
+
+def _record_dtype(layout: FixedLayout) -> np.dtype:
+    """Structured dtype of one whole MCAP Message record carrying a fixed-layout payload."""
+    return np.dtype(
+        [
+            ("opcode", np.uint8),
+            ("length", "<u8"),
+            ("channel_id", "<u2"),
+            ("sequence", "<u4"),
+            ("log_time", "<u8"),
+            ("publish_time", "<u8"),
+            ("payload", layout.dtype),
+        ]
+    )
+
+
+def _record_bytes(record: McapRecord) -> bytes:
+    builder = RecordBuilder()
+    record.write(builder)
+    return bytes(builder.end())
+
+
+class FlightWriter:
+    """Write one flight to an MCAP file, streaming; use as a context manager.
+
+    ``metadata`` (str -> str: scenario, controller, seed, version, ...) goes into the
+    metadata record ``"hil"``. ``start_ns`` is the stamp of t = 0 of the flight (bus time).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: Mapping[str, str] | None = None,
+        *,
+        start_ns: int = 0,
+    ) -> None:
+        meta = dict(metadata or {})
+        for key, value in meta.items():
+            if not isinstance(key, str) or not isinstance(value, str):
+                raise TypeError(f"metadata must map str to str; got {key!r}: {value!r}")
+        self.path = Path(path)
+        self.start_ns = int(start_ns)
+        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._closed = False
+        self._pos = 0
+        self._crc = 0
+        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._schemas: dict[str, Schema] = {}
+        self._channels: dict[str, Channel] = {}
+        self._record_dtypes: dict[str, np.dtype] = {}
+        self._last_stamp: dict[int, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._counts: dict[int, int] = {}
+        self._message_count = 0
+        self._time_range: tuple[int, int] | None = None
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._reset_chunk()
+
+        self._write(MCAP_MAGIC)
+        self._write(_record_bytes(Header(profile=PROFILE, library=LIBRARY)))
+        self._write_metadata(METADATA_NAME, meta)
+        self._write_metadata(CLOCK_METADATA_NAME, {"start_ns": str(self.start_ns)})
+        self._file.flush()
+
+    # -- public API --------------------------------------------------------------------
+
+    def write_rows(self, topic: str, t_ns: npt.ArrayLike, values: npt.ArrayLike) -> None:
+        """Append n rows to a fixed-layout topic: stamps int64 ns (n,), values float64 (n, N)."""
+        self._check_open()
+        layout = FIXED_TOPICS.get(topic)
+        if layout is None:
+            raise ValueError(
+                f"no fixed-layout topic {topic!r}; fixed-layout topics: {', '.join(FIXED_TOPICS)}"
+            )
+        t, v = check_rows(layout, t_ns, values)
+        n = t.shape[0]
+        if n == 0:
+            return
+        channel_id = self._channel_id(topic, layout.type_name)
+        self._check_stamps(topic, channel_id, t)
+        dtype = self._record_dtypes[topic]
+        records = np.empty(n, dtype=dtype)
+        records["opcode"] = Opcode.MESSAGE
+        records["length"] = dtype.itemsize - 9
+        records["channel_id"] = channel_id
+        seq0 = self._sequence[channel_id]
+        records["sequence"] = (seq0 + np.arange(n, dtype=np.int64)) % 2**32
+        records["log_time"] = t
+        records["publish_time"] = t
+        encode_into(records["payload"], layout, t, v)
+        self._sequence[channel_id] = (seq0 + n) % 2**32
+        self._add_records(channel_id, t, records.view(np.uint8).reshape(n, dtype.itemsize))
+
+    def write_event(
+        self, t_ns: int, kind: str, detail: str = "", values: Sequence[float] = ()
+    ) -> None:
+        """Append one event (mode change, release, touchdown, fault, note) at stamp ``t_ns``."""
+        self._check_open()
+        t = np.array([int(t_ns)], dtype=np.int64)
+        split_stamps(t)
+        payload = encode_event(int(t_ns), kind, detail, tuple(float(x) for x in values))
+        channel_id = self._channel_id(EVENTS_TOPIC, ros_type(EVENT_MSG))
+        self._check_stamps(EVENTS_TOPIC, channel_id, t)
+        seq = self._sequence[channel_id]
+        self._sequence[channel_id] = (seq + 1) % 2**32
+        header = struct.pack(
+            "<BQHIQQ",
+            Opcode.MESSAGE,
+            _MESSAGE_HEADER_BYTES + len(payload),
+            channel_id,
+            seq,
+            int(t_ns),
+            int(t_ns),
+        )
+        record = np.frombuffer(header + payload, dtype=np.uint8).reshape(1, -1)
+        self._add_records(channel_id, t, record)
+
+    def flush(self) -> None:
+        """Write the chunk in progress now and flush the file."""
+        self._check_open()
+        self._finish_chunk()
+        self._file.flush()
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; close the file. Idempotent."""
+        if self._closed:
+            return
+        try:
+            self._finish_chunk()
+            self._write(_record_bytes(DataEnd(data_section_crc=self._crc)))
+            self._write_summary()
+        finally:
+            self._closed = True
+            self._file.close()
+
+    def __enter__(self) -> FlightWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- records -----------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ValueError(f"{self.path}: writer is closed")
+
+    def _write(self, data: bytes) -> None:
+        self._file.write(data)
+        self._crc = zlib.crc32(data, self._crc)
+        self._pos += len(data)
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        record = _record_bytes(Metadata(name=name, metadata=data))
+        self._metadata_indexes.append(
+            MetadataIndex(offset=self._pos, length=len(record), name=name)
+        )
+        self._write(record)
+
+    def _channel_id(self, topic: str, type_name: str) -> int:
+        """Id of the topic's channel; writes its schema and channel records on first use."""
+        channel = self._channels.get(topic)
+        if channel is not None:
+            return channel.id
+        schema = self._schemas.get(type_name)
+        if schema is None:
+            msg_name = type_name.rsplit("/", 1)[-1]
+            schema = Schema(
+                id=len(self._schemas) + 1,
+                name=type_name,
+                encoding=SCHEMA_ENCODING,
+                data=schema_text(msg_name).encode("utf-8"),
+            )
+            self._schemas[type_name] = schema
+            self._write(_record_bytes(schema))
+        channel = Channel(
+            id=len(self._channels) + 1,
+            topic=topic,
+            message_encoding=MESSAGE_ENCODING,
+            schema_id=schema.id,
+            metadata={},
+        )
+        self._channels[topic] = channel
+        self._write(_record_bytes(channel))
+        self._file.flush()
+        if topic in FIXED_TOPICS:
+            self._record_dtypes[topic] = _record_dtype(FIXED_TOPICS[topic])
+        self._sequence[channel.id] = 0
+        self._counts[channel.id] = 0
+        return channel.id
+
+    def _check_stamps(self, topic: str, channel_id: int, t: np.ndarray) -> None:
+        if t[0] < 0:
+            raise ValueError(f"{topic}: stamps must be >= 0 ns (MCAP log time), got {t[0]}")
+        if t.shape[0] > 1 and np.any(np.diff(t) < 0):
+            raise ValueError(f"{topic}: stamps must be non-decreasing")
+        last = self._last_stamp.get(channel_id)
+        if last is not None and t[0] < last:
+            raise ValueError(f"{topic}: stamp {t[0]} ns is before the previous one, {last} ns")
+        self._last_stamp[channel_id] = int(t[-1])
+        n = t.shape[0]
+        self._counts[channel_id] += n
+        self._message_count += n
+        lo, hi = int(t[0]), int(t[-1])
+        if self._time_range is not None:
+            lo, hi = min(lo, self._time_range[0]), max(hi, self._time_range[1])
+        self._time_range = (lo, hi)
+
+    # -- chunks ------------------------------------------------------------------------
+
+    def _reset_chunk(self) -> None:
+        self._buf = bytearray()
+        self._chunk_t: tuple[int, int] | None = None
+        self._index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+
+    def _add_records(self, channel_id: int, t: np.ndarray, records: np.ndarray) -> None:
+        """Append message records (one per row, equal sizes) to chunks, splitting at the bound."""
+        n, size = records.shape
+        i = 0
+        while i < n:
+            t_first = int(t[i])
+            if self._chunk_t is None:
+                lo = hi = t_first
+            else:
+                lo, hi = min(self._chunk_t[0], t_first), max(self._chunk_t[1], t_first)
+                if hi - lo >= FLUSH_INTERVAL_NS:
+                    self._finish_chunk()
+                    continue
+            room = math.ceil((CHUNK_SIZE_BYTES - len(self._buf)) / size)  # >= 1
+            j_time = int(np.searchsorted(t, lo + FLUSH_INTERVAL_NS, side="left"))  # > i
+            j = max(i + 1, min(n, i + room, j_time))  # at least one record: always progress
+            offsets = len(self._buf) + size * np.arange(j - i, dtype=np.uint64)
+            self._buf += records[i:j].tobytes()
+            self._index.setdefault(channel_id, []).append((t[i:j], offsets))
+            self._chunk_t = (lo, max(hi, int(t[j - 1])))
+            i = j
+            if len(self._buf) >= CHUNK_SIZE_BYTES:
+                self._finish_chunk()
+
+    def _finish_chunk(self) -> None:
+        """Compress and write the chunk in progress with its message indexes; flush the file."""
+        if self._chunk_t is None:
+            return
+        data = bytes(self._buf)
+        compressed = self._zstd.compress(data)
+        start, end = self._chunk_t
+        chunk = _record_bytes(
+            Chunk(
+                compression="zstd",
+                data=compressed,
+                message_start_time=start,
+                message_end_time=end,
+                uncompressed_crc=zlib.crc32(data),
+                uncompressed_size=len(data),
+            )
+        )
+        chunk_start = self._pos
+        self._write(chunk)
+        index_start = self._pos
+        index_offsets: dict[int, int] = {}
+        parts: list[bytes] = []
+        length = 0
+        for channel_id, pieces in self._index.items():
+            entries = np.empty((sum(len(p[0]) for p in pieces), 2), dtype="<u8")
+            entries[:, 0] = np.concatenate([p[0] for p in pieces])
+            entries[:, 1] = np.concatenate([p[1] for p in pieces])
+            body = entries.tobytes()
+            header = struct.pack(
+                "<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + len(body), channel_id, len(body)
+            )
+            index_offsets[channel_id] = index_start + length
+            parts += [header, body]
+            length += len(header) + len(body)
+        self._write(b"".join(parts))
+        self._file.flush()
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(chunk),
+                message_index_offsets=index_offsets,
+                message_index_length=length,
+                compression="zstd",
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
+        self._reset_chunk()
+
+    def _write_summary(self) -> None:
+        summary_start = self._pos
+        builder = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(
+            opcode: Opcode,
+            records: Iterable[Schema | Channel | Statistics | ChunkIndex | MetadataIndex],
+        ) -> None:
+            begin = builder.count
+            for record in records:
+                record.write(builder)
+            if builder.count > begin:
+                offsets.append(
+                    SummaryOffset(
+                        group_opcode=opcode,
+                        group_start=summary_start + begin,
+                        group_length=builder.count - begin,
+                    )
+                )
+
+        t0, t1 = self._time_range or (0, 0)
+        statistics = Statistics(
+            message_count=self._message_count,
+            schema_count=len(self._schemas),
+            channel_count=len(self._channels),
+            attachment_count=0,
+            metadata_count=len(self._metadata_indexes),
+            chunk_count=len(self._chunk_indexes),
+            message_start_time=t0,
+            message_end_time=t1,
+            channel_message_counts=dict(self._counts),
+        )
+        group(Opcode.SCHEMA, self._schemas.values())
+        group(Opcode.CHANNEL, self._channels.values())
+        group(Opcode.STATISTICS, [statistics])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + builder.count
+        for offset in offsets:
+            offset.write(builder)
+        summary = bytes(builder.end())
+        footer_head = struct.pack(
+            "<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start
+        )
+        crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        footer = _record_bytes(
+            Footer(
+                summary_start=summary_start,
+                summary_offset_start=summary_offset_start,
+                summary_crc=crc,
+            )
+        )
+        self._write(summary + footer + MCAP_MAGIC)
+        self._file.flush()
+
+
+def _event_stamp(event: Event, start_ns: int) -> int:
+    return start_ns + round(event.t * NS_PER_S)
+
+
+def write_flight(
+    path: str | os.PathLike[str],
+    columns: Mapping[str, npt.ArrayLike],
+    events: Iterable[Event] = (),
+    metadata: Mapping[str, str] | None = None,
+    *,
+    start_ns: int = 0,
+) -> None:
+    """Write a whole flight from canonical columns (equal length, ``t`` in seconds required).
+
+    Each topic is written when all of its columns are present; a topic with only some of its
+    columns present, or a column no topic carries, is a ValueError (fill gaps with NaN).
+    ``t`` is stored as integer nanoseconds ``start_ns + round(t * 1e9)``.
+    """
+    if "t" not in columns:
+        raise ValueError("columns must include 't' (seconds since the start of the flight)")
+    t = np.asarray(columns["t"], dtype=np.float64)
+    if t.ndim != 1:
+        raise ValueError(f"column 't' must be 1-D, got shape {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("column 't' must be finite")
+    n = t.shape[0]
+    stamps = start_ns + np.round(t * NS_PER_S).astype(np.int64)
+
+    groups: list[tuple[str, np.ndarray]] = []
+    used = {"t"}
+    for topic, layout in FIXED_TOPICS.items():
+        present = [c for c in layout.fields if c in columns]
+        if not present:
+            continue
+        missing = [c for c in layout.fields if c not in columns]
+        if missing:
+            raise ValueError(
+                f"{topic}: columns {', '.join(present)} given but {', '.join(missing)} missing "
+                "(a topic is written only whole; fill gaps with NaN)"
+            )
+        values = np.empty((n, len(layout.fields)), dtype=np.float64)
+        for k, name in enumerate(layout.fields):
+            col = np.asarray(columns[name], dtype=np.float64)
+            if col.shape != (n,):
+                raise ValueError(f"column {name!r} has shape {col.shape}, expected ({n},) like 't'")
+            values[:, k] = col
+        groups.append((topic, values))
+        used.update(layout.fields)
+    unknown = [c for c in columns if c not in used]
+    if unknown:
+        raise ValueError(f"columns not carried by any topic: {', '.join(unknown)}")
+
+    event_list = sorted(events, key=lambda e: e.t)
+    row_bytes = sum(_record_dtype(FIXED_TOPICS[topic]).itemsize for topic, _ in groups)
+    block = max(1, CHUNK_SIZE_BYTES // max(1, row_bytes))
+    with FlightWriter(path, metadata, start_ns=start_ns) as writer:
+        k_event = 0
+        for i0 in range(0, n, block):
+            i1 = min(n, i0 + block)
+            while (
+                k_event < len(event_list)
+                and _event_stamp(event_list[k_event], start_ns) <= stamps[i1 - 1]
+            ):
+                e = event_list[k_event]
+                writer.write_event(_event_stamp(e, start_ns), e.kind, e.detail, e.values)
+                k_event += 1
+            for topic, values in groups:
+                writer.write_rows(topic, stamps[i0:i1], values[i0:i1])
+        for e in event_list[k_event:]:
+            writer.write_event(_event_stamp(e, start_ns), e.kind, e.detail, e.values)
