@@ -76,6 +76,8 @@ class SensorSettings:
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
             raise ParamError(f"rate_hz: must be > 0, got {self.rate_hz}")
+        if not self.latency_s < 1.0:
+            raise ParamError(f"latency_s: must be < 1 s, got {self.latency_s}")
         if not self.latency_s >= 0:
             raise ParamError(f"latency_s: must be >= 0, got {self.latency_s}")
         if not self.noise_std_m >= 0:
@@ -125,6 +127,27 @@ class ReleaseSettings:
 
 
 @dataclass(frozen=True)
+class AcceptanceSettings:
+    """Criteria of ``hil accept`` (the [acceptance] table). Defaults follow the paper's claims:
+    the proposed controller swings less than the PD and LQR baselines (Table II), tracks within
+    the range of Table III and settles on p_d. A limit of 0 switches its criterion off."""
+
+    swing_max_ratio: float = 1.0  # candidate max |theta| <= ratio * best baseline's
+    swing_rms_ratio: float = 1.0  # candidate RMS theta <= ratio * best baseline's
+    tracking_max_m: float = 0.25  # every max |e_k| (Table III: 0.20 m)
+    tracking_rms_m: float = 0.08  # every RMS e_k (Table III: 0.06 m)
+    final_error_m: float = 0.02  # |alpha - p_d| at the end, every axis
+    require_landing: bool = False  # payload released and on the platform
+    forbid_safety_events: bool = True  # no slack cable, end stop, run stop
+
+    def __post_init__(self) -> None:
+        for name in ("swing_max_ratio", "swing_rms_ratio", "tracking_max_m", "tracking_rms_m",
+                     "final_error_m"):  # fmt: skip
+            if not getattr(self, name) >= 0:
+                raise ParamError(f"{name}: must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything one flight needs: plant, controller gains, trajectory, disturbances, mission."""
 
@@ -142,6 +165,7 @@ class Scenario:
     sensor: SensorSettings
     platform: PlatformSettings
     release: ReleaseSettings
+    acceptance: AcceptanceSettings = field(default_factory=AcceptanceSettings)
     impulses: tuple[Impulse, ...] = ()
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gusts: tuple[Gust, ...] = ()
@@ -192,6 +216,10 @@ _SECTIONS: dict[str, set[str]] = {
     "platform": {"enabled", "size", "height", "follow_trajectory", "position"},
     "release": {"enabled", "d_r", "max_swing_deg", "max_relative_speed", "earliest_s"},
     "disturbance": {"impulse"},
+    "acceptance": {
+        "swing_max_ratio", "swing_rms_ratio", "tracking_max_m", "tracking_rms_m",
+        "final_error_m", "require_landing", "forbid_safety_events",
+    },  # fmt: skip
     "wind": {"velocity", "gust"},
 }
 _CONTROLLER_KEYS = {"K_p", "K_d", "K_theta", "K_theta_dot", "Gamma", "omega_hat0"}
@@ -321,7 +349,16 @@ def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = 
     sim = _section(SimSettings, data.get("sim", {}), "sim")
     sensor = _section(SensorSettings, data.get("sensor", {}), "sensor")
     platform = _section(PlatformSettings, data.get("platform", {}), "platform")
+    frame_ratio = sim.plant_hz / sensor.rate_hz
+    if abs(frame_ratio - round(frame_ratio)) > 1e-9 or frame_ratio < 1:
+        raise ParamError(
+            f"sensor.rate_hz: plant_hz / rate_hz must be a whole number >= 1, got {frame_ratio:g}"
+        )
     release = _section(ReleaseSettings, data.get("release", {}), "release")
+    acceptance_table = dict(data.get("acceptance", {}))
+    if release.enabled:
+        acceptance_table.setdefault("require_landing", True)
+    acceptance = _section(AcceptanceSettings, acceptance_table, "acceptance")
     dist = _check_keys("disturbance", data.get("disturbance", {}), _SECTIONS["disturbance"])
     impulses = []
     for i, imp in enumerate(dist.get("impulse", [])):
@@ -376,6 +413,7 @@ def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = 
         sensor=sensor,
         platform=platform,
         release=release,
+        acceptance=acceptance,
         impulses=tuple(impulses),
         wind=wind,
         gusts=tuple(gusts),

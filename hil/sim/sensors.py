@@ -44,24 +44,25 @@ class MocapSensor:
         self.tau = rate_filter_s
         self.rng = rng
         self._queue: collections.deque[tuple[float, np.ndarray, np.ndarray]] = collections.deque()
-        self._next_sample = 0.0
         self._q: np.ndarray | None = None
         self._qd = np.zeros(6)
         self._t_last = 0.0
-        self.last_markers = (np.full(3, np.nan), np.full(3, np.nan))
+        self.last_markers = (np.full(3, np.nan), np.full(3, np.nan))  # last delivered frame
+        self.last_captured = self.last_markers  # last frame taken
 
-    def sample(self, t: float, x: np.ndarray) -> None:
-        """Take a frame from the true state if one is due at time t."""
-        while t + 1e-12 >= self._next_sample:
-            quad = x[0:3] + self.rng.normal(0.0, self.noise, 3) if self.noise else x[0:3].copy()
-            pay = x[IP_PAYLOAD : IP_PAYLOAD + 3]
-            pay = pay + self.rng.normal(0.0, self.noise, 3) if self.noise else pay.copy()
-            self._queue.append((self._next_sample + self.latency, quad, pay))
-            self._next_sample += self.period
+    def capture(self, t: float, x: np.ndarray) -> None:
+        """Take one frame of the true state at time t (the simulator calls this at rate_hz)."""
+        quad = x[0:3].copy()
+        pay = x[IP_PAYLOAD : IP_PAYLOAD + 3].copy()
+        if self.noise:
+            quad += self.rng.normal(0.0, self.noise, 3)
+            pay += self.rng.normal(0.0, self.noise, 3)
+        self._queue.append((t + self.latency, quad, pay))
+        self.last_captured = (quad, pay)
 
     def measure(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The controller's measurement y = [q, qdot, q_wxyz, Omega] at time t."""
-        self.sample(t, x)
+        """The controller's measurement y = [q, qdot, q_wxyz, Omega] at time t, from the frames
+        that have arrived by t (captured at least latency_s earlier)."""
         while self._queue and self._queue[0][0] <= t + 1e-12:
             t_frame, quad, pay = self._queue.popleft()
             q_new = q_from_markers(quad, pay)

@@ -168,6 +168,9 @@ def simulate(
         else None
     )
 
+    steps_per_frame = 0
+    if sensor is not None:
+        steps_per_frame = round(sim.plant_hz / scenario.sensor.rate_hz)
     x = start_state(scenario)
     n_rec = n_steps_total // steps_per_record + 1
     t_rec = np.arange(n_rec) * (steps_per_record * h)
@@ -206,10 +209,12 @@ def simulate(
         ctrl_rows[k] = out
         est_rows[k] = ctrl.state[0:8]
         if sensor is not None:
-            meas_rows[k, 0:3], meas_rows[k, 3:6] = sensor.last_markers
+            meas_rows[k, 0:3], meas_rows[k, 3:6] = sensor.last_captured
 
     while True:
         t = step * h
+        if sensor is not None and step % steps_per_frame == 0:
+            sensor.capture(t, x)
         if step % steps_per_tick == 0 and step < n_steps_total:
             # --- controller tick ---------------------------------------------------------------
             y = sensor.measure(t, x) if sensor is not None else x[0:19].copy()
@@ -255,6 +260,8 @@ def simulate(
             (step // steps_per_record + 1) * steps_per_record,
             n_steps_total,
         )
+        if sensor is not None:
+            nxt = min(nxt, (step // steps_per_frame + 1) * steps_per_frame)
         flags, tension, td = dyn.advance(x, cmd, p, env, h, nxt - step, t, impulses, gusts, wind)
         step = nxt
         t = step * h
