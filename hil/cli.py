@@ -232,6 +232,85 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from analysis import commands
+
+    with _progress("analyze", not args.json and sys.stderr.isatty() and len(args.logs) > 1) as cb:
+        result = commands.analyze(args.logs, progress=cb)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    for entry in result["flights"]:
+        print(f"{entry['log']} ({entry['kind']}, {entry['duration_s']:.2f} s)")
+        if not entry["metrics"]:
+            print("  no metric computable: the log has neither swing angles nor setpoints")
+        for key, value in entry["metrics"].items():
+            unit = "deg" if key.endswith("_deg") else "m"
+            print(f"  {key:18s} {value:10.4f} {unit}")
+        for note in entry.get("notes", []):
+            print(f"  note: {note}")
+    return 0
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from analysis import commands
+
+    result = commands.fit(args.log, args.scenario)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"{args.log}: resistance coefficients (95% interval)")
+    for key in ("d_x", "d_y", "d_z", "d_l", "d_p"):
+        lo, hi = result["ci95"][key]
+        flag = "" if result.get("excited", {}).get(key, True) else "   (not excited)"
+        print(f"  {key}  {result[key]:8.4f}  [{lo:8.4f}, {hi:8.4f}] N s/m{flag}")
+    if "condition_number" in result:
+        print(f"  condition number {result['condition_number']:.3g}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from analysis import commands
+
+    with _progress("report", sys.stderr.isatty()) as cb:
+        path = commands.report(args.logs, args.out, progress=cb)
+    print(f"Report: {path}")
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from analysis import commands
+
+    path = commands.convert(args.log, args.to, args.out)
+    print(f"Wrote {path}")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from analysis import commands
+
+    path = commands.view(args.log, args.out)
+    if path is not None:
+        print(f"Wrote {path}")
+    return 0
+
+
+def cmd_accept(args: argparse.Namespace) -> int:
+    from analysis import accept
+
+    baselines = [b for b in args.baselines.split(",") if b] if args.baselines else []
+    verdict = accept.accept(
+        args.log, args.scenario, baselines, args.baseline_log or (), refit=args.refit
+    )
+    if args.junit is not None:
+        args.junit.write_text(accept.junit_xml([verdict]))
+    if args.json:
+        print(json.dumps(verdict.to_dict()))
+    else:
+        print(accept.table(verdict))
+    return 0 if verdict.passed else EXIT_FAIL
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hil import __version__
 
@@ -270,6 +349,43 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenarios", help="list the bundled scenarios")
     p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("analyze", help="Table II/III metrics of one or more flight logs")
+    p.add_argument("logs", nargs="+", help="MCAP, ULog, DataFlash, tlog, ROS bag or mocap export")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("fit", help="fit the resistance coefficients of a flight offline")
+    p.add_argument("log")
+    p.add_argument("--scenario", default=None, help="scenario giving the masses, for foreign logs")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("report", help="write a markdown report with tables, figures and the fit")
+    p.add_argument("logs", nargs="+")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("convert", help="write a log's canonical frame as parquet or CSV")
+    p.add_argument("log")
+    p.add_argument("--to", choices=("parquet", "csv"), required=True)
+    p.add_argument("--out", type=Path, default=None)
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("accept", help="judge a flight against the PD and LQR baselines")
+    p.add_argument("log")
+    p.add_argument("--scenario", default=None, help="scenario (default: the one in the log)")
+    p.add_argument("--baselines", default="pd,lqr", help="baselines to fly (comma separated)")
+    p.add_argument("--baseline-log", action="append", default=None, help="a baseline flight log")
+    p.add_argument("--refit", action="store_true", help="fly the baselines on fitted coefficients")
+    p.add_argument("--junit", type=Path, default=None, help="write JUnit XML here")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_accept)
+
+    p = sub.add_parser("view", help="open a rerun viewer on a flight, or save it with --out")
+    p.add_argument("log")
+    p.add_argument("--out", type=Path, default=None, help="save an .rrd file instead")
+    p.set_defaults(func=cmd_view)
     return parser
 
 

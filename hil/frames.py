@@ -91,3 +91,78 @@ def q_ned_from_frd_from_world_flu(q_world_from_flu_wxyz: np.ndarray) -> np.ndarr
     """Our attitude (world from FLU, wxyz) to PX4's (NED from FRD, wxyz)."""
     q = quat_multiply(_Q_NED_FROM_WORLD, quat_multiply(q_world_from_flu_wxyz, _Q_FLU_FROM_FRD))
     return q * np.where(q[..., 0:1] < 0, -1.0, 1.0)
+
+
+def q_wxyz_from_euler_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Aerospace Euler angles (rad) to q_wxyz: R = Rz(yaw) Ry(pitch) Rx(roll).
+
+    Yaw about z, then pitch about the new y, then roll about the newest x (intrinsic z-y'-x''),
+    as ArduPilot's ATT / MAVLink ATTITUDE give the NED-from-FRD attitude.
+    """
+    angles = np.stack(np.broadcast_arrays(yaw, pitch, roll), axis=-1).astype(float)
+    q = np.asarray(Rotation.from_euler("ZYX", angles).as_quat(scalar_first=True))
+    return q * np.where(q[..., 0:1] < 0, -1.0, 1.0)
+
+
+def q_wxyz_from_qtm_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Qualisys standard rotation angles (rad) to q_wxyz: R = Rx(roll) Ry(pitch) Rz(yaw).
+
+    QTM applies roll about the body x, then pitch about the new y, then yaw about the newest z
+    (intrinsic x-y'-z''), positive right-handed; R maps body to the QTM global frame.
+    """
+    angles = np.stack(np.broadcast_arrays(roll, pitch, yaw), axis=-1).astype(float)
+    q = np.asarray(Rotation.from_euler("XYZ", angles).as_quat(scalar_first=True))
+    return q * np.where(q[..., 0:1] < 0, -1.0, 1.0)
+
+
+def rotation_from_qtm_rot(rot: np.ndarray) -> np.ndarray:
+    """QTM 6D export ``Rot[0]..Rot[8]`` (..., 9) to matrices (..., 3, 3).
+
+    QTM writes the body-to-global matrix column by column: Rot[0..2] is its first column.
+    """
+    r = np.asarray(rot, dtype=float)
+    return np.swapaxes(r.reshape(*r.shape[:-1], 3, 3), -1, -2)
+
+
+# WGS84 ellipsoid, for the local tangent-plane approximation below
+WGS84_A = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+
+
+def _radii(lat0_deg: float) -> tuple[float, float]:
+    """(meridional, prime-vertical) radii of curvature at latitude lat0, metres."""
+    s2 = np.sin(np.radians(lat0_deg)) ** 2
+    meridional = WGS84_A * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
+    prime = WGS84_A / np.sqrt(1.0 - WGS84_E2 * s2)
+    return float(meridional), float(prime)
+
+
+def world_from_geodetic(
+    lat_deg: np.ndarray,
+    lon_deg: np.ndarray,
+    alt_m: np.ndarray,
+    origin: tuple[float, float, float],
+) -> np.ndarray:
+    """Latitude, longitude (deg) and altitude (m) to world (ENU) metres about ``origin``.
+
+    ``origin = (lat0_deg, lon0_deg, alt0_m)``. Local tangent plane with the WGS84 radii at the
+    origin (equirectangular): error below 1 cm per km of distance, fine for a flight area.
+    """
+    lat0, lon0, alt0 = origin
+    meridional, prime = _radii(lat0)
+    east = np.radians(np.asarray(lon_deg, dtype=float) - lon0) * prime * np.cos(np.radians(lat0))
+    north = np.radians(np.asarray(lat_deg, dtype=float) - lat0) * meridional
+    up = np.asarray(alt_m, dtype=float) - alt0
+    return np.stack(np.broadcast_arrays(east, north, up), axis=-1)
+
+
+def geodetic_from_world(
+    p_world: np.ndarray, origin: tuple[float, float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`world_from_geodetic`: (lat_deg, lon_deg, alt_m) of world points."""
+    lat0, lon0, alt0 = origin
+    meridional, prime = _radii(lat0)
+    p = np.asarray(p_world, dtype=float)
+    lat = lat0 + np.degrees(p[..., 1] / meridional)
+    lon = lon0 + np.degrees(p[..., 0] / (prime * np.cos(np.radians(lat0))))
+    return lat, lon, alt0 + p[..., 2]

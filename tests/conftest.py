@@ -10,6 +10,8 @@ import pytest
 from hil.scenario import Scenario, load_scenario
 from hil.sim import SimResult, simulate
 
+pytest_plugins = ["pytester"]
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_REAL = REPO.parent / "shared" / "data" / "real"
 

@@ -1,0 +1,169 @@
+"""The ingested flight record and the builder that assembles its canonical frame."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from analysis.ingest.derive import (
+    NS_PER_S,
+    cable_coordinates,
+    hold_limit_ns,
+    interp_at,
+    latest_at,
+    savgol_rate,
+)
+from analysis.ingest.profile import DerivativeSettings
+from hil.recording.messages import Event
+from hil.recording.schema import COLUMNS
+
+QUAT_NORM_TOLERANCE = 0.1  # |q| further than this from 1: not an attitude (unset or corrupt)
+
+
+@dataclass
+class IngestedFlight:
+    """One flight from any format.
+
+    ``frame``: the canonical polars frame (``hil.recording.schema.COLUMNS``; a channel the log
+    lacks is absent, never zeros; non-canonical extras are prefixed, e.g. ``sp_`` for attitude
+    and rate setpoints). ``kind``: the format name. ``notes``: what was lost, converted or
+    derived, and with which settings. ``events``: discrete events, ``t`` on the frame's clock.
+    """
+
+    frame: pl.DataFrame
+    kind: str
+    source: Path
+    metadata: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last row."""
+        if self.frame.height == 0:
+            return 0.0
+        t = self.frame["t"].to_numpy()
+        return float(t[-1] - t[0])
+
+
+def convert_quats(q: np.ndarray, convert: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``convert`` applied to the usable rows of (n, 4) quaternions; NaN rows where a
+    quaternion is missing (NaN) or degenerate (norm far from 1, e.g. all zeros)."""
+    q = np.asarray(q, dtype=float)
+    out = np.full(q.shape, np.nan)
+    norm = np.linalg.norm(q, axis=-1)
+    ok = np.isfinite(norm) & (np.abs(norm - 1.0) < QUAT_NORM_TOLERANCE)
+    if ok.any():
+        out[ok] = convert(q[ok] / norm[ok, None])
+    return out
+
+
+class FrameBuilder:
+    """Columns of one canonical frame, one row per (sorted, distinct) stamp of a base topic."""
+
+    def __init__(self, base_ns: np.ndarray, notes: list[str]) -> None:
+        stamps = np.asarray(base_ns, dtype=np.int64)
+        order = np.argsort(stamps, kind="stable")
+        keep = np.ones(order.size, dtype=bool)
+        keep[1:] = np.diff(stamps[order]) != 0
+        if not keep.all():
+            notes.append(f"{int((~keep).sum())} rows with a repeated stamp dropped")
+        self.index = order[keep]  # rows of the base topic, in frame order
+        self.stamps_ns = stamps[self.index]
+        self.t0_ns = int(self.stamps_ns[0]) if self.stamps_ns.size else 0
+        self.t = (self.stamps_ns - self.t0_ns) / NS_PER_S
+        self.notes = notes
+        self.columns: dict[str, np.ndarray] = {}
+
+    @property
+    def rows(self) -> int:
+        return int(self.stamps_ns.size)
+
+    def t_of(self, stamp_ns: int | float) -> float:
+        """A stamp on the frame's clock (seconds since the first row)."""
+        return (float(stamp_ns) - self.t0_ns) / NS_PER_S
+
+    def take(self, values: np.ndarray) -> np.ndarray:
+        """Base-topic values in frame order."""
+        return np.asarray(values, dtype=float)[self.index]
+
+    def set(self, names: Sequence[str], values: np.ndarray) -> None:
+        """Columns already on the rows, shape (rows,) or (rows, len(names))."""
+        v = np.asarray(values, dtype=float).reshape(self.rows, len(names))
+        for i, name in enumerate(names):
+            self.columns[name] = v[:, i]
+
+    def hold(self, names: Sequence[str], src_ns: np.ndarray, values: np.ndarray) -> None:
+        """Columns from another topic: latest sample at or before each row (see derive)."""
+        v = np.asarray(values, dtype=float).reshape(len(src_ns), len(names))
+        self.set(names, latest_at(self.stamps_ns, src_ns, v, hold_limit_ns(src_ns)))
+
+    def interp(self, names: Sequence[str], src_ns: np.ndarray, values: np.ndarray) -> None:
+        """Columns from another topic, linearly interpolated onto the rows (see derive)."""
+        v = np.asarray(values, dtype=float).reshape(len(src_ns), len(names))
+        self.set(names, interp_at(self.stamps_ns, src_ns, v, hold_limit_ns(src_ns)))
+
+    def has(self, *names: str) -> bool:
+        return all(n in self.columns for n in names)
+
+    def rates(
+        self, sources: Sequence[str], targets: Sequence[str], settings: DerivativeSettings
+    ) -> None:
+        """Derive ``targets`` as Savitzky-Golay derivatives of ``sources`` (noted with settings)."""
+        used = None
+        for src, dst in zip(sources, targets, strict=True):
+            d, u = savgol_rate(self.t, self.columns[src], settings)
+            if u is None:
+                continue
+            self.columns[dst] = d
+            used = u
+        if used is None:
+            self.notes.append(f"{', '.join(targets)}: too few samples to differentiate; absent")
+        else:
+            self.notes.append(f"{', '.join(targets)} derived: {used.describe()}")
+
+    def derive_from_positions(self, settings: DerivativeSettings) -> None:
+        """Fill in what the positions allow: missing velocities, cable coordinates, their rates.
+
+        When both the quadrotor (x, y, z) and the payload (x_p, y_p, z_p) are present,
+        l, theta_x, theta_y come from xi_p - xi (:func:`derive.cable_coordinates`).
+        """
+        groups = (
+            (("x", "y", "z"), ("x_dot", "y_dot", "z_dot")),
+            (("x_p", "y_p", "z_p"), ("x_p_dot", "y_p_dot", "z_p_dot")),
+            (("x_m", "y_m"), ("x_m_dot", "y_m_dot")),
+        )
+        for sources, targets in groups:
+            if self.has(*sources) and not self.has(*targets):
+                self.rates(sources, targets, settings)
+        if self.has("x", "y", "z", "x_p", "y_p", "z_p"):
+            quad = np.column_stack([self.columns[n] for n in ("x", "y", "z")])
+            payload = np.column_stack([self.columns[n] for n in ("x_p", "y_p", "z_p")])
+            if "l" in self.columns:
+                self.columns["l_winch"] = self.columns.pop("l")
+                self.columns.pop("l_dot", None)
+                self.notes.append("cable length from the winch kept as l_winch; l from markers")
+            self.set(("l", "theta_x", "theta_y"), np.column_stack(cable_coordinates(quad, payload)))
+            self.notes.append(
+                "l, theta_x, theta_y derived from xi_p - xi: l = |d|, theta_y = asin(d_y / l), "
+                "theta_x = atan2(d_x, -d_z) (as hil.sim.sensors.q_from_markers)"
+            )
+        names = [n for n in ("l", "theta_x", "theta_y") if self.has(n) and not self.has(f"{n}_dot")]
+        if names:
+            self.rates(names, [f"{n}_dot" for n in names], settings)
+
+    def frame(self) -> pl.DataFrame:
+        """The canonical frame: ``t``, canonical columns in schema order, then the extras."""
+        data: dict[str, np.ndarray] = {"t": self.t}
+        for name in COLUMNS:
+            if name in self.columns:
+                data[name] = self.columns[name]
+        for name, values in self.columns.items():
+            if name not in COLUMNS:
+                data[name] = values
+        return pl.DataFrame({k: pl.Series(k, v, dtype=pl.Float64) for k, v in data.items()})

@@ -1,0 +1,468 @@
+"""Meaning of ArduPilot DataFlash logs and MAVLink tlogs: messages to the canonical frame.
+
+DataFlash (``.bin``), on the log's own clock (``TimeUS``, or ``TimeMS`` in old logs):
+
+* Rows and position: the first of ``XKF1``, ``NKF1``, ``EKF1`` (EKF core 0 when the message has
+  a core field ``C``) with PN/PE/PD and VN/VE/VD (NED, m, m/s) to world; else ``POS``
+  (lat/lon/alt, local tangent plane about the first fix); else rows are ``ATT`` samples.
+* ``qw..qz``: ``ATT`` Roll/Pitch/Yaw (deg, NED from FRD, z-y'-x'') to world from FLU.
+* ``omega``: ``IMU`` GyrX/Y/Z (rad/s, FRD) to FLU (RATE's unit changed between versions and
+  old logs do not state it).
+* Setpoints: ``PSCN``/``PSCE``/``PSCD`` (TPN.., TVN.., TAN..; NED) when present; else the old
+  ``NTUN`` DPosX/DPosY (cm, north/east), DVelX/DVelY (cm/s), DAccX/DAccY (cm/s^2) with
+  ``CTUN`` DAlt (m, up) and DCRt (cm/s, up). NTUN's frame is the EKF origin, CTUN's altitude is
+  above home (the two coincide when the EKF origin is set at arming, as usual).
+* Extras: ``sp_qw..sp_qz`` from ATT DesRoll/DesPitch/DesYaw, ``sp_omega_x..z`` from RATE
+  RDes/PDes/YDes when the log states their unit.
+* Events: MODE, MSG, EV, ERR.
+
+tlog, on the tlog's receive stamps (the ground station clock; the vehicle's ``time_boot_ms``
+can step back in SITL), messages of the vehicle only (the system id sending ``ATTITUDE``):
+
+* Rows and position: ``LOCAL_POSITION_NED`` (NED to world); else ``GLOBAL_POSITION_INT``
+  (lat/lon about the first fix, ``relative_alt`` for z; without any GPS fix x/y are absent);
+  else rows are ``ATTITUDE`` samples.
+* ``ATTITUDE`` roll/pitch/yaw and body rates (FRD) as above.
+* Setpoints: ``POSITION_TARGET_LOCAL_NED`` (LOCAL_NED frame), else
+  ``POSITION_TARGET_GLOBAL_INT`` converted with the origin of the position source (estimated
+  from GLOBAL_POSITION_INT beside LOCAL_POSITION_NED); fields its ``type_mask`` marks as
+  ignored are NaN. ``ATTITUDE_TARGET`` to ``sp_q*``, ``sp_omega_*``, ``sp_thrust``.
+* Events: STATUSTEXT, mode and arming changes from the vehicle's HEARTBEAT.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+from pymavlink import mavutil
+
+from analysis.ingest.build import FrameBuilder, IngestedFlight, convert_quats
+from analysis.ingest.errors import IngestError, available_list
+from analysis.ingest.mavlink import read_dataflash, read_tlog
+from analysis.ingest.profile import Profile
+from analysis.ingest.raw import RawLog
+from hil import frames
+from hil.recording.messages import Event
+
+NS = 1_000_000_000
+XYZ = ("x", "y", "z")
+DATAFLASH_TYPES = (
+    "XKF1", "NKF1", "EKF1", "POS", "ATT", "RATE", "IMU", "PSCN", "PSCE", "PSCD", "NTUN", "CTUN",
+    "MODE", "MSG", "EV", "ERR",
+)  # fmt: skip
+TLOG_TYPES = (
+    "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE_TARGET",
+    "POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "HEARTBEAT", "STATUSTEXT",
+)  # fmt: skip
+MAV_FRAME_LOCAL_NED = 1
+GLOBAL_AMSL_FRAMES = (0, 5)  # MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT
+GLOBAL_RELATIVE_FRAMES = (3, 6)  # ..._RELATIVE_ALT, ..._RELATIVE_ALT_INT
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_TYPE_GCS = 6
+
+
+def _cols(table: pl.DataFrame, names: Sequence[str], scale: float = 1.0) -> np.ndarray | None:
+    if not all(n in table.columns for n in names):
+        return None
+    return np.column_stack([table[n].cast(pl.Float64).to_numpy() for n in names]) * scale
+
+
+def _deg(table: pl.DataFrame, names: Sequence[str]) -> np.ndarray | None:
+    v = _cols(table, names)
+    return None if v is None else np.radians(v)
+
+
+# --- DataFlash -------------------------------------------------------------------------------
+
+
+def _df_stamps_ns(table: pl.DataFrame) -> np.ndarray:
+    if "TimeUS" in table.columns:
+        return table["TimeUS"].cast(pl.Int64).to_numpy() * 1_000
+    return table["TimeMS"].cast(pl.Int64).to_numpy() * 1_000_000
+
+
+def _core0(table: pl.DataFrame) -> pl.DataFrame:
+    if "C" in table.columns:
+        return table.filter(pl.col("C") == table["C"].min())
+    return table
+
+
+def _df_position(b: FrameBuilder, table: pl.DataFrame, name: str) -> None:
+    if name == "POS":
+        lat, lon = table["Lat"].to_numpy(), table["Lng"].to_numpy()
+        alt = table["Alt"].to_numpy().astype(float)
+        fix = (lat != 0) | (lon != 0)
+        origin = (float(lat[fix][0]), float(lon[fix][0]), float(alt[fix][0]))
+        world = frames.world_from_geodetic(lat, lon, alt, origin)
+        world[~fix] = np.nan
+        b.set(XYZ, b.take(world))
+        b.notes.append(f"position: POS lat/lon/alt about the first fix {origin} (tangent plane)")
+        return
+    pos = _cols(table, ("PN", "PE", "PD"))
+    vel = _cols(table, ("VN", "VE", "VD"))
+    if pos is not None:
+        b.set(XYZ, b.take(frames.world_from_ned(pos)))
+    if vel is not None:
+        b.set(("x_dot", "y_dot", "z_dot"), b.take(frames.world_from_ned(vel)))
+    b.notes.append(f"position and velocity: {name} PN/PE/PD, VN/VE/VD (NED to world)")
+
+
+def _df_setpoints(b: FrameBuilder, t: dict[str, pl.DataFrame]) -> None:
+    if all(k in t for k in ("PSCN", "PSCE", "PSCD")):
+        for suffix, key in (("", "TP"), ("_dot", "TV"), ("_ddot", "TA")):
+            parts = [_cols(t[m], [f"{key}{m[-1]}"]) for m in ("PSCN", "PSCE", "PSCD")]
+            if any(p is None for p in parts):
+                continue
+            stamps = _df_stamps_ns(t["PSCN"])
+            n = min(len(p) for p in parts if p is not None)
+            ned = np.column_stack([p[:n, 0] for p in parts if p is not None])
+            b.hold([f"{a}_d{suffix}" for a in XYZ], stamps[:n], frames.world_from_ned(ned))
+        b.notes.append("x_d, y_d, z_d (+ rates): PSCN/PSCE/PSCD targets (NED to world)")
+        return
+    ntun, ctun = t.get("NTUN"), t.get("CTUN")
+    found = []
+    if ntun is not None and "DPosX" in ntun.columns:
+        stamps = _df_stamps_ns(ntun)
+        for suffix, (nx, ny) in (
+            ("", ("DPosX", "DPosY")),
+            ("_dot", ("DVelX", "DVelY")),
+            ("_ddot", ("DAccX", "DAccY")),
+        ):
+            v = _cols(ntun, (nx, ny), 0.01)  # cm -> m; X north, Y east
+            if v is not None:
+                b.hold([f"x_d{suffix}", f"y_d{suffix}"], stamps, v[:, ::-1])
+                found += [f"x_d{suffix}", f"y_d{suffix}"]
+    if ctun is not None and "DAlt" in ctun.columns:
+        stamps = _df_stamps_ns(ctun)
+        b.hold(["z_d"], stamps, ctun["DAlt"].cast(pl.Float64).to_numpy())
+        found.append("z_d")
+        if "DCRt" in ctun.columns:
+            b.hold(["z_d_dot"], stamps, ctun["DCRt"].cast(pl.Float64).to_numpy() * 0.01)
+            found.append("z_d_dot")
+    if found:
+        b.notes.append(
+            f"{', '.join(found)}: NTUN desired position/velocity (cm, north/east) and CTUN "
+            "DAlt/DCRt (altitude above home, m; climb rate, cm/s)"
+        )
+
+
+def _df_rate_setpoints(b: FrameBuilder, t: dict[str, pl.DataFrame], units: dict[str, str]) -> None:
+    """RATE RDes/PDes/YDes to ``sp_omega_*``, only when the log states their unit."""
+    if "RATE" not in t:
+        return
+    unit = units.get("RDes")
+    scale = {"deg/s": np.pi / 180.0, "rad/s": 1.0, "cdeg/s": np.pi / 18000.0}.get(unit or "")
+    if scale is None:
+        b.notes.append(
+            f"sp_omega_*: RATE units not stated by this log ({unit or 'no FMTU'}; centi-deg/s in "
+            "Copter 3.3, deg/s later); left out"
+        )
+        return
+    desired = _cols(t["RATE"], ("RDes", "PDes", "YDes"), scale)
+    if desired is not None:
+        b.hold(
+            ("sp_omega_x", "sp_omega_y", "sp_omega_z"),
+            _df_stamps_ns(t["RATE"]),
+            frames.flu_from_frd(desired),
+        )
+
+
+def _df_events(
+    b: FrameBuilder, t: dict[str, pl.DataFrame], offset_s: float, mav_type: int | None
+) -> list[Event]:
+    events: list[Event] = []
+    modes = mavutil.mode_mapping_bynumber(mav_type) if mav_type is not None else None
+    if "MODE" in t:
+        stamps = _df_stamps_ns(t["MODE"])
+        for s, row in zip(stamps, t["MODE"].iter_rows(named=True), strict=True):
+            num = int(row.get("ModeNum", row["Mode"]))
+            name = (modes or {}).get(num, str(num))
+            events.append(Event(b.t_of(s), "mode", name, (float(num),)))
+
+    def at(ts: float) -> float:
+        return b.t_of((ts - offset_s) * NS)
+
+    for row in t["MSG"].iter_rows(named=True) if "MSG" in t else ():
+        events.append(Event(at(row["_timestamp"]), "message", str(row["Message"])))
+    for row in t["EV"].iter_rows(named=True) if "EV" in t else ():
+        events.append(Event(at(row["_timestamp"]), "event", str(row["Id"]), (float(row["Id"]),)))
+    for row in t["ERR"].iter_rows(named=True) if "ERR" in t else ():
+        detail = f"subsystem {row['Subsys']} code {row['ECode']}"
+        values = (float(row["Subsys"]), float(row["ECode"]))
+        events.append(Event(at(row["_timestamp"]), "error", detail, values))
+    events.sort(key=lambda e: e.t)
+    return events
+
+
+def flight_from_dataflash(path: str | os.PathLike[str], profile: Profile) -> IngestedFlight:
+    """An ArduPilot DataFlash log as an :class:`IngestedFlight` (see the module docstring)."""
+    path = Path(path)
+    raw = read_dataflash(path, DATAFLASH_TYPES)
+    t = raw.tables
+    notes = list(raw.notes)
+    source = next((k for k in ("XKF1", "NKF1", "EKF1", "POS") if k in t), None)
+    if source is not None:
+        base = _core0(t[source])
+    elif "ATT" in t:
+        base = t["ATT"]
+        notes.append("no XKF1/NKF1/EKF1/POS: rows are ATT samples, no position")
+    else:
+        everything = read_dataflash(path).tables
+        raise IngestError(
+            f"{path}: none of XKF1, NKF1, EKF1, POS, ATT is in this log; "
+            f"available: {available_list(everything)}"
+        )
+    b = FrameBuilder(_df_stamps_ns(base), notes)
+    if source is not None:
+        _df_position(b, base, source)
+    if "ATT" in t:
+        att = t["ATT"]
+        stamps = _df_stamps_ns(att)
+        euler = _deg(att, ("Roll", "Pitch", "Yaw"))
+        if euler is not None:
+            q = frames.q_world_from_flu_from_ned_frd(frames.q_wxyz_from_euler_zyx(*euler.T))
+            b.hold(("qw", "qx", "qy", "qz"), stamps, q)
+        desired = _deg(att, ("DesRoll", "DesPitch", "DesYaw"))
+        if desired is not None:
+            q = frames.q_world_from_flu_from_ned_frd(frames.q_wxyz_from_euler_zyx(*desired.T))
+            b.hold(("sp_qw", "sp_qx", "sp_qy", "sp_qz"), stamps, q)
+    if "IMU" in t:
+        gyro = _cols(t["IMU"], ("GyrX", "GyrY", "GyrZ"))
+        if gyro is not None:
+            b.hold(
+                ("omega_x", "omega_y", "omega_z"),
+                _df_stamps_ns(t["IMU"]),
+                frames.flu_from_frd(gyro),
+            )
+    _df_rate_setpoints(b, t, raw.info.get("units", {}).get("RATE", {}))
+    _df_setpoints(b, t)
+    offset_s = float(np.median(base["_timestamp"].to_numpy() - _df_stamps_ns(base) / NS))
+    rate = (b.rows - 1) / b.t[-1] if b.rows > 1 and b.t[-1] > 0 else 0.0
+    notes.append(f"rows: {source or 'ATT'} samples ({rate:.1f} Hz); others held at their latest")
+    meta = {
+        "row_message": source or "ATT",
+        "start_time_unix_s": float(base["_timestamp"][0]) if base.height else None,
+        "mav_type": raw.info.get("mav_type"),
+        "parameters": len(raw.info.get("parameters", {})),
+    }
+    events = _df_events(b, t, offset_s, raw.info.get("mav_type"))
+    return IngestedFlight(b.frame(), "dataflash", path, meta, notes, events)
+
+
+# --- tlog ------------------------------------------------------------------------------------
+
+
+def _tlog_ns(table: pl.DataFrame) -> np.ndarray:
+    return np.round(table["_timestamp"].to_numpy() * 1e6).astype(np.int64) * 1_000
+
+
+def _vehicle(raw: RawLog) -> int:
+    att = raw.tables.get("ATTITUDE")
+    if att is not None and att.height:
+        return int(att["_src_system"].mode()[0])
+    hb = raw.tables.get("HEARTBEAT")
+    if hb is not None:
+        hb = hb.filter(pl.col("type") != MAV_TYPE_GCS)
+        if hb.height:
+            return int(hb["_src_system"].mode()[0])
+    return 1
+
+
+def _masked(table: pl.DataFrame, names: Sequence[str], bits: Sequence[int]) -> np.ndarray | None:
+    v = _cols(table, names)
+    if v is None:
+        return None
+    mask = table["type_mask"].cast(pl.Int64).to_numpy()
+    for i, bit in enumerate(bits):
+        v[(mask & (1 << bit)) != 0, i] = np.nan
+    return v
+
+
+def _origin_from_pairs(glob: pl.DataFrame, local: pl.DataFrame) -> tuple[float, float, float]:
+    """(lat0, lon0, alt0 AMSL) of the LOCAL_POSITION_NED frame, from samples taken together."""
+    ln = _tlog_ns(local)
+    gn = _tlog_ns(glob)
+    idx = np.clip(np.searchsorted(ln, gn), 0, ln.size - 1)
+    p = frames.world_from_ned(_cols(local, ("x", "y", "z"))[idx])  # type: ignore[index]
+    lat = glob["lat"].to_numpy() / 1e7
+    lon = glob["lon"].to_numpy() / 1e7
+    alt = glob["alt"].to_numpy() / 1e3
+    fix = (lat != 0) | (lon != 0)
+    origins = []
+    for i in np.flatnonzero(fix):
+        la, lo, al = frames.geodetic_from_world(
+            -p[i], (float(lat[i]), float(lon[i]), float(alt[i]))
+        )
+        origins.append((float(la), float(lo), float(al)))
+    if not origins:
+        return (np.nan, np.nan, np.nan)
+    o = np.median(np.asarray(origins), axis=0)
+    return (float(o[0]), float(o[1]), float(o[2]))
+
+
+def _tlog_setpoints(
+    b: FrameBuilder,
+    t: dict[str, pl.DataFrame],
+    origin: tuple[float, float, float] | None,
+    home_amsl: float | None,
+) -> None:
+    local = t.get("POSITION_TARGET_LOCAL_NED")
+    if local is not None:
+        local = local.filter(pl.col("coordinate_frame") == MAV_FRAME_LOCAL_NED)
+    if local is not None and local.height:
+        stamps = _tlog_ns(local)
+        for suffix, names, bits in (
+            ("", ("x", "y", "z"), (0, 1, 2)),
+            ("_dot", ("vx", "vy", "vz"), (3, 4, 5)),
+            ("_ddot", ("afx", "afy", "afz"), (6, 7, 8)),
+        ):
+            v = _masked(local, names, bits)
+            if v is not None:
+                b.hold([f"{a}_d{suffix}" for a in XYZ], stamps, frames.world_from_ned(v))
+        b.notes.append("x_d.. : POSITION_TARGET_LOCAL_NED (NED to world; ignored fields NaN)")
+        return
+    glob = t.get("POSITION_TARGET_GLOBAL_INT")
+    if glob is None or not glob.height or origin is None or not np.isfinite(origin[0]):
+        return
+    stamps = _tlog_ns(glob)
+    mask = glob["type_mask"].cast(pl.Int64).to_numpy()
+    lat = glob["lat_int"].to_numpy() / 1e7
+    lon = glob["lon_int"].to_numpy() / 1e7
+    alt = glob["alt"].cast(pl.Float64).to_numpy()
+    frame_ids = glob["coordinate_frame"].to_numpy()
+    amsl = np.where(np.isin(frame_ids, GLOBAL_AMSL_FRAMES), alt, np.nan)
+    if home_amsl is not None:
+        amsl = np.where(np.isin(frame_ids, GLOBAL_RELATIVE_FRAMES), alt + home_amsl, amsl)
+    world = frames.world_from_geodetic(lat, lon, amsl, origin)
+    for i, bit in enumerate((0, 1, 2)):
+        world[(mask & (1 << bit)) != 0, i] = np.nan
+    b.hold([f"{a}_d" for a in XYZ], stamps, world)
+    vel = _masked(glob, ("vx", "vy", "vz"), (3, 4, 5))
+    if vel is not None:
+        b.hold([f"{a}_d_dot" for a in XYZ], stamps, frames.world_from_ned(vel))
+    b.notes.append(
+        "x_d, y_d, z_d (+ _dot): POSITION_TARGET_GLOBAL_INT converted about the position "
+        f"origin {tuple(round(v, 7) for v in origin)} (tangent plane); ignored fields NaN"
+    )
+
+
+def _tlog_events(b: FrameBuilder, t: dict[str, pl.DataFrame]) -> list[Event]:
+    events: list[Event] = []
+    if "STATUSTEXT" in t:
+        texts = t["STATUSTEXT"]
+        for s, row in zip(_tlog_ns(texts), texts.iter_rows(named=True), strict=True):
+            text = str(row["text"]).rstrip("\x00").strip()
+            events.append(Event(b.t_of(s), "message", text, (float(row["severity"]),)))
+    hb = t.get("HEARTBEAT")
+    if hb is not None and hb.height:
+        mav_type = int(hb["type"][0])
+        modes = mavutil.mode_mapping_bynumber(mav_type) or {}
+        last_mode, last_armed = None, None
+        for s, row in zip(_tlog_ns(hb), hb.iter_rows(named=True), strict=True):
+            armed = bool(int(row["base_mode"]) & MAV_MODE_FLAG_SAFETY_ARMED)
+            mode = int(row["custom_mode"])
+            if mode != last_mode:
+                events.append(Event(b.t_of(s), "mode", modes.get(mode, str(mode)), (float(mode),)))
+            if armed != bool(last_armed):  # the first heartbeat counts when armed
+                events.append(Event(b.t_of(s), "armed" if armed else "disarmed"))
+            last_mode, last_armed = mode, armed
+    events.sort(key=lambda e: e.t)
+    return events
+
+
+def flight_from_tlog(path: str | os.PathLike[str], profile: Profile) -> IngestedFlight:
+    """A MAVLink tlog as an :class:`IngestedFlight` (see the module docstring)."""
+    path = Path(path)
+    raw = read_tlog(path, TLOG_TYPES)
+    notes = list(raw.notes)
+    sysid = _vehicle(raw)
+    t = {k: v.filter(pl.col("_src_system") == sysid) for k, v in raw.tables.items()}
+    t = {k: v for k, v in t.items() if v.height}
+    local, glob = t.get("LOCAL_POSITION_NED"), t.get("GLOBAL_POSITION_INT")
+    origin: tuple[float, float, float] | None = None
+    home_amsl = None
+    if glob is not None:
+        home_amsl = float(np.median(glob["alt"].to_numpy() - glob["relative_alt"].to_numpy()) / 1e3)
+    if local is not None:
+        base, source = local, "LOCAL_POSITION_NED"
+    elif glob is not None:
+        base, source = glob, "GLOBAL_POSITION_INT"
+    elif "ATTITUDE" in t:
+        base, source = t["ATTITUDE"], "ATTITUDE"
+        notes.append("no LOCAL_POSITION_NED/GLOBAL_POSITION_INT: rows are ATTITUDE, no position")
+    else:
+        everything = read_tlog(path).tables
+        raise IngestError(
+            f"{path}: none of LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE is in this log "
+            f"(vehicle system id {sysid}); available: {available_list(everything)}"
+        )
+    b = FrameBuilder(_tlog_ns(base), notes)
+    if source == "LOCAL_POSITION_NED":
+        b.set(XYZ, b.take(frames.world_from_ned(_cols(base, ("x", "y", "z")))))  # type: ignore[arg-type]
+        vel = frames.world_from_ned(_cols(base, ("vx", "vy", "vz")))  # type: ignore[arg-type]
+        b.set(("x_dot", "y_dot", "z_dot"), b.take(vel))
+        notes.append("position and velocity: LOCAL_POSITION_NED (NED to world)")
+        if glob is not None:
+            origin = _origin_from_pairs(glob, base)
+    elif source == "GLOBAL_POSITION_INT":
+        lat = base["lat"].to_numpy() / 1e7
+        lon = base["lon"].to_numpy() / 1e7
+        fix = (lat != 0) | (lon != 0)
+        rel = base["relative_alt"].to_numpy() / 1e3
+        if fix.any():
+            assert home_amsl is not None
+            origin = (float(lat[fix][0]), float(lon[fix][0]), home_amsl)
+            world = frames.world_from_geodetic(lat, lon, rel + home_amsl, origin)
+            world[~fix, :2] = np.nan
+            b.set(XYZ, b.take(world))
+            notes.append(
+                f"position: GLOBAL_POSITION_INT about the first fix {origin[:2]} "
+                "(tangent plane), z = relative_alt (above home)"
+            )
+        else:
+            b.set(["z"], b.take(rel))
+            notes.append(
+                "x, y: no GPS fix in GLOBAL_POSITION_INT (lat = lon = 0); absent. "
+                "z = relative_alt (above home)"
+            )
+        vel = frames.world_from_ned(_cols(base, ("vx", "vy", "vz"), 0.01))  # type: ignore[arg-type]
+        b.set(("x_dot", "y_dot", "z_dot"), b.take(vel))
+    if "ATTITUDE" in t:
+        att = t["ATTITUDE"]
+        stamps = _tlog_ns(att)
+        euler = _cols(att, ("roll", "pitch", "yaw"))
+        if euler is not None:
+            q = frames.q_world_from_flu_from_ned_frd(frames.q_wxyz_from_euler_zyx(*euler.T))
+            b.hold(("qw", "qx", "qy", "qz"), stamps, q)
+        rates = _cols(att, ("rollspeed", "pitchspeed", "yawspeed"))
+        if rates is not None:
+            b.hold(("omega_x", "omega_y", "omega_z"), stamps, frames.flu_from_frd(rates))
+    target = t.get("ATTITUDE_TARGET")
+    if target is not None:
+        stamps = _tlog_ns(target)
+        q_target = _masked(target, ("q[0]", "q[1]", "q[2]", "q[3]"), (7, 7, 7, 7))
+        if q_target is not None:
+            q_world = convert_quats(q_target, frames.q_world_from_flu_from_ned_frd)
+            b.hold(("sp_qw", "sp_qx", "sp_qy", "sp_qz"), stamps, q_world)
+        rates = _masked(target, ("body_roll_rate", "body_pitch_rate", "body_yaw_rate"), (0, 1, 2))
+        if rates is not None:
+            b.hold(("sp_omega_x", "sp_omega_y", "sp_omega_z"), stamps, frames.flu_from_frd(rates))
+        thrust = _masked(target, ("thrust",), (6,))
+        if thrust is not None:
+            b.hold(["sp_thrust"], stamps, thrust)
+    _tlog_setpoints(b, t, origin, home_amsl)
+    rate = (b.rows - 1) / b.t[-1] if b.rows > 1 and b.t[-1] > 0 else 0.0
+    notes.append(
+        f"rows: {source} samples ({rate:.1f} Hz) of system {sysid}, on the tlog receive stamps; "
+        "others held at their latest"
+    )
+    meta = {
+        "row_message": source,
+        "vehicle_system_id": sysid,
+        "start_time_unix_s": float(base["_timestamp"][int(b.index[0])]) if base.height else None,
+    }
+    return IngestedFlight(b.frame(), "tlog", path, meta, notes, _tlog_events(b, t))

@@ -1,0 +1,1 @@
+"""Emulated devices that speak the real device protocols (DESIGN.md §6)."""
