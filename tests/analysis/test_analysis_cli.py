@@ -1,0 +1,98 @@
+"""`hil analyze | fit | report | convert | view` on real files, as a user runs them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from hil.cli import main
+from tests.conftest import SHARED_REAL
+
+SITL_ULOG = SHARED_REAL / "px4_pyulog_sample_px4_events_sitl.ulg"
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:  # type: ignore[type-arg]
+    """A `hil sim` recording of exp1_t2 and the summary `hil sim --json` printed for it."""
+    import contextlib
+    import io
+
+    path = tmp_path_factory.mktemp("sim") / "exp1_t2.mcap"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["sim", "exp1_t2", "--out", str(path), "--json"]) == 0
+    return path, json.loads(buf.getvalue())
+
+
+def test_analyze_equals_sim_metrics(sim_log, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    """The metrics `hil analyze` computes on a `hil sim` recording equal those sim printed."""
+    path, printed = sim_log
+    capsys.readouterr()
+    assert main(["analyze", str(path), "--json"]) == 0
+    flights = json.loads(capsys.readouterr().out)["flights"]
+    assert len(flights) == 1
+    entry = flights[0]
+    assert entry["kind"] == "mcap-hil" and entry["log"] == str(path)
+    assert entry["duration_s"] == pytest.approx(printed["duration_s"])
+    assert set(entry["metrics"]) == set(printed["metrics"])
+    for key, value in printed["metrics"].items():
+        assert entry["metrics"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_analyze_px4_sitl_against_trajectory_setpoint(capsys: pytest.CaptureFixture[str]) -> None:
+    """A PX4 SITL ULog: position tracking errors against trajectory_setpoint, no swing keys."""
+    if not SITL_ULOG.exists():
+        pytest.skip(f"third-party log not present: {SITL_ULOG} (a fresh clone has none)")
+    assert main(["analyze", str(SITL_ULOG), "--json"]) == 0
+    entry = json.loads(capsys.readouterr().out)["flights"][0]
+    assert entry["kind"] == "ulog"
+    m = entry["metrics"]
+    assert {"e_x_max", "e_y_max", "e_z_max", "e_x_rms", "e_y_rms", "e_z_rms"} <= set(m)
+    assert not any(k.startswith("theta") or k.startswith("e_l") for k in m)
+    assert 0 < m["e_x_rms"] < 1.0 and 0 < m["e_z_max"] < 3.0
+    assert any("trajectory_setpoint" in n for n in entry["notes"])
+
+
+def test_fit_json_keys(sim_log, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    """`hil fit --json`: d_x .. d_p and a [low, high] ci95 pair for each; close to the plant."""
+    path, _ = sim_log
+    capsys.readouterr()
+    assert main(["fit", str(path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key, truth in (("d_x", 0.3), ("d_y", 0.3), ("d_z", 0.3), ("d_l", 0.2), ("d_p", 0.1)):
+        lo, hi = data["ci95"][key]
+        assert lo <= data[key] <= hi
+        assert data[key] == pytest.approx(truth, rel=0.05), key
+
+
+def test_report_and_convert_and_view(sim_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """report.md with tables and figures; parquet round trip; an .rrd recording is written."""
+    path, _ = sim_log
+    out = tmp_path / "report"
+    assert main(["report", str(path), "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert "Table II / III" in text and "theta_x_max_deg" in text and "d_p =" in text
+    assert (out / "figures" / "states.png").stat().st_size > 10_000
+    assert (out / "figures" / "paths.pdf").exists()
+    pq = tmp_path / "f.parquet"
+    assert main(["convert", str(path), "--to", "parquet", "--out", str(pq)]) == 0
+    from hil.recording import read_flight
+
+    original = read_flight(path).frame
+    again = pl.read_parquet(pq)
+    assert again.columns == original.columns and again.equals(original)
+    rrd = tmp_path / "f.rrd"
+    assert main(["view", str(path), "--out", str(rrd)]) == 0
+    assert rrd.stat().st_size > 10_000
+
+
+def test_unreadable_log_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Random bytes: one line naming the file, exit 2."""
+    junk = tmp_path / "junk.ulg"
+    junk.write_bytes(b"\x13\x37" * 500)
+    assert main(["analyze", str(junk)]) == 2
+    err = capsys.readouterr().err
+    assert str(junk) in err and err.count("\n") == 1
