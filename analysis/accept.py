@@ -86,9 +86,7 @@ def scenario_of(flight: LoadedFlight, scenario_file: str | Path | None) -> Scena
         return load_scenario(scenario_file)
     text = flight.metadata.get("scenario_toml")
     if not text:
-        raise ScenarioError(
-            f"{flight.path}: the log names no scenario; give --scenario FILE"
-        )
+        raise ScenarioError(f"{flight.path}: the log names no scenario; give --scenario FILE")
     try:
         return scenario_from_dict(tomllib.loads(text), str(flight.path), text)
     except Exception as exc:
@@ -183,8 +181,14 @@ def judge(
             limit = ratio * ref
             ok = math.isfinite(value) and math.isfinite(limit) and value <= limit
             crit.append(
-                Criterion(f"swing_{kind}_{axis}", value, limit, ok, vals,
-                          f"{key} <= {ratio:g} x best baseline")  # fmt: skip
+                Criterion(
+                    f"swing_{kind}_{axis}",
+                    value,
+                    limit,
+                    ok,
+                    vals,
+                    f"{key} <= {ratio:g} x best baseline",
+                )
             )
     for kind, limit in (("max", acc.tracking_max_m), ("rms", acc.tracking_rms_m)):
         if limit <= 0:
@@ -208,11 +212,19 @@ def judge(
     if acc.require_landing:
         released, on_platform = _landing(flight)
         crit.append(
-            Criterion("payload_on_platform", float(on_platform), 1.0, on_platform, {},
-                      "released" if released else "never released")  # fmt: skip
+            Criterion(
+                "payload_on_platform",
+                float(on_platform),
+                1.0,
+                on_platform,
+                {},
+                "released" if released else "never released",
+            )
         )
     if acc.forbid_safety_events:
-        bad = [getattr(e, "kind", "") for e in flight.events if getattr(e, "kind", "") in SAFETY_EVENTS]
+        bad = [
+            getattr(e, "kind", "") for e in flight.events if getattr(e, "kind", "") in SAFETY_EVENTS
+        ]
         status = flight.metadata.get("status", "COMPLETE")
         ok = not bad and status == "COMPLETE"
         detail = ", ".join(bad) if bad else f"status {status}"

@@ -28,8 +28,8 @@ class LoadedFlight:
 
     @property
     def duration_s(self) -> float:
-        t = self.frame["t"].drop_nulls()
-        return float(t.max() - t.min()) if len(t) else 0.0  # type: ignore[operator]
+        t = self.frame["t"].drop_nulls().to_numpy()
+        return float(t.max() - t.min()) if t.size else 0.0
 
     @property
     def label(self) -> str:
@@ -171,9 +171,7 @@ def report(
         metrics_table_markdown(rows),
         "",
     ]
-    figures = figure_set(
-        [(f.label, f.frame) for f in flights], out / "figures", flights[0].events
-    )
+    figures = figure_set([(f.label, f.frame) for f in flights], out / "figures", flights[0].events)
     if progress is not None:
         progress(0.8)
     lines += ["## Figures", ""]

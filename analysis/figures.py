@@ -18,10 +18,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import polars as pl  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import polars as pl
+from matplotlib.figure import Figure
 
 Flight = tuple[str, pl.DataFrame]  # (label, canonical frame)
 STYLES = ("-", "--", ":", "-.")
@@ -90,7 +90,7 @@ def plot_inputs(flights: Sequence[Flight], stem: Path) -> list[Path]:
 def plot_estimates(flights: Sequence[Flight], stem: Path) -> list[Path]:
     """(c) adaptive estimates omega_hat_k = [d_k + d_p, d_p] per axis."""
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
-    for i, (label, frame) in enumerate(flights):
+    for label, frame in flights:
         t = frame["t"].to_numpy()
         for ax, axis in zip(axes.flat, "xyzl", strict=True):
             for k in (1, 2):

@@ -49,18 +49,18 @@ class FlightCriterion(pytest.Item):
 
     def runtest(self) -> None:
         if self.criterion is None:
-            raise FlightCheckFailed(self.error)
+            raise FlightCheckError(self.error)
         c = self.criterion
         if not c.passed:
             base = ", ".join(f"{k} {v:.4g}" for k, v in c.baselines.items())
-            raise FlightCheckFailed(
+            raise FlightCheckError(
                 f"{c.name}: {c.value:.4g} against limit {c.limit:.4g}"
                 + (f" (baselines: {base})" if base else "")
                 + (f"; {c.detail}" if c.detail else "")
             )
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
-        if isinstance(excinfo.value, FlightCheckFailed):
+        if isinstance(excinfo.value, FlightCheckError):
             return str(excinfo.value)
         return str(super().repr_failure(excinfo))
 
@@ -68,7 +68,7 @@ class FlightCriterion(pytest.Item):
         return self.path, 0, f"{self.path.name}::{self.name}"
 
 
-class FlightCheckFailed(Exception):
+class FlightCheckError(Exception):
     """A criterion failed (reported as one line, no traceback)."""
 
 

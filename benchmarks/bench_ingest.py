@@ -1,5 +1,5 @@
-"""Ingest speed: a 10-minute simulated flight recorded at 1 kHz (mocap model on), read back into the canonical frame plus the
-Table II/III metrics; the decode rate in messages per second.
+"""Ingest speed: a 10-minute simulated flight recorded at 1 kHz (mocap model on), read back
+into the canonical frame plus the Table II/III metrics; the decode rate in messages per second.
 
 Run: .venv/bin/python benchmarks/bench_ingest.py [--minutes M]
 """
@@ -18,12 +18,11 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
 
+    from dataclasses import replace
+
     from analysis.ingest import load_flight
     from analysis.metrics import flight_metrics
     from hil.recording import write_flight
-
-    from dataclasses import replace
-
     from hil.scenario import load_scenario
     from hil.sim import simulate
 
@@ -54,8 +53,8 @@ def main() -> None:
             metrics = flight_metrics(flight.frame)
             best = min(best, time.perf_counter() - t0)
     print(
-        f"{args.minutes:g} min of sim1_group2 at 1 kHz: {n} rows x {n_topics} topics = {n_messages} "
-        f"messages, {size_mb:.1f} MB (written in {t_write:.2f} s)"
+        f"{args.minutes:g} min of sim1_group2 at 1 kHz: {n} rows x {n_topics} topics = "
+        f"{n_messages} messages, {size_mb:.1f} MB (written in {t_write:.2f} s)"
     )
     print(f"ingest + metrics: {best:.2f} s (best of {args.repeat}; target < 5 s)")
     print(f"decode rate: {n_messages / best:.3g} messages/s")

@@ -217,9 +217,14 @@ _SECTIONS: dict[str, set[str]] = {
     "release": {"enabled", "d_r", "max_swing_deg", "max_relative_speed", "earliest_s"},
     "disturbance": {"impulse"},
     "acceptance": {
-        "swing_max_ratio", "swing_rms_ratio", "tracking_max_m", "tracking_rms_m",
-        "final_error_m", "require_landing", "forbid_safety_events",
-    },  # fmt: skip
+        "swing_max_ratio",
+        "swing_rms_ratio",
+        "tracking_max_m",
+        "tracking_rms_m",
+        "final_error_m",
+        "require_landing",
+        "forbid_safety_events",
+    },
     "wind": {"velocity", "gust"},
 }
 _CONTROLLER_KEYS = {"K_p", "K_d", "K_theta", "K_theta_dot", "Gamma", "omega_hat0"}
