@@ -102,3 +102,13 @@ def metrics_table_markdown(rows: list[tuple[str, dict[str, float], dict[str, flo
 
 def metrics_json(metrics: dict[str, float]) -> str:
     return json.dumps(metrics, sort_keys=True)
+
+
+def metrics_frame(rows: list[tuple[str, dict[str, float]]]) -> pl.DataFrame:
+    """One row per flight (column ``flight``), one column per metric (null where absent)."""
+    data: dict[str, list[object]] = {"flight": [label for label, _ in rows]}
+    for key in METRIC_KEYS:
+        data[key] = [m.get(key) for _, m in rows]
+    return pl.DataFrame(
+        data, schema={"flight": pl.String, **dict.fromkeys(METRIC_KEYS, pl.Float64)}
+    )

@@ -237,6 +237,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     with _progress("analyze", not args.json and sys.stderr.isatty() and len(args.logs) > 1) as cb:
         result = commands.analyze(args.logs, progress=cb)
+    if args.csv is not None:
+        from analysis.metrics import metrics_frame
+
+        rows = [(e["log"], e["metrics"]) for e in result["flights"]]
+        metrics_frame(rows).write_csv(args.csv)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -353,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="Table II/III metrics of one or more flight logs")
     p.add_argument("logs", nargs="+", help="MCAP, ULog, DataFlash, tlog, ROS bag or mocap export")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--csv", type=Path, default=None, help="also write the metrics table as CSV")
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("fit", help="fit the resistance coefficients of a flight offline")

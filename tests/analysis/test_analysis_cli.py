@@ -96,3 +96,13 @@ def test_unreadable_log_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert main(["analyze", str(junk)]) == 2
     err = capsys.readouterr().err
     assert str(junk) in err and err.count("\n") == 1
+
+
+def test_analyze_csv_table(sim_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """`hil analyze --csv` writes one row per flight with the metric columns."""
+    path, printed = sim_log
+    out = tmp_path / "m.csv"
+    assert main(["analyze", str(path), "--csv", str(out)]) == 0
+    table = pl.read_csv(out)
+    assert table["flight"].to_list() == [str(path)]
+    assert table["e_x_rms"][0] == pytest.approx(printed["metrics"]["e_x_rms"], rel=1e-12)
