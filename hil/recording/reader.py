@@ -118,11 +118,12 @@ def _stream(body: bytes) -> ReadDataStream:
     return ReadDataStream(BytesIO(body))
 
 
+_ZSTD = zstandard.ZstdDecompressor()
+
+
 def _decompress(chunk: Chunk) -> bytes:
     if chunk.compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(
-            chunk.data, max_output_size=chunk.uncompressed_size
-        )
+        data = _ZSTD.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
     elif chunk.compression == "":
         data = chunk.data
     elif chunk.compression == "lz4":
@@ -135,7 +136,25 @@ def _decompress(chunk: Chunk) -> bytes:
         raise ValueError("chunk size mismatch")
     if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
         raise ValueError("chunk CRC mismatch")
-    return bytes(data)
+    return data if isinstance(data, bytes) else bytes(data)
+
+
+_RUN_MIN = 4  # shortest run of identical message-record headers taken in bulk
+
+
+def _message_run(raw: np.ndarray, pos: int) -> tuple[int, int]:
+    """(count, record size) of the run of message records at pos that share opcode, length and
+    channel id (what the writer emits per topic); (0, 0) when there is no such run."""
+    if raw[pos] != Opcode.MESSAGE or raw.size - pos < 9 + _MESSAGE_HEAD_BYTES:
+        return 0, 0
+    size = 9 + int(raw[pos + 1 : pos + 9].view("<u8")[0])
+    count = (raw.size - pos) // size
+    if count < _RUN_MIN or size < 9 + _MESSAGE_HEAD_BYTES:
+        return 0, 0
+    heads = raw[pos : pos + count * size].reshape(count, size)[:, :11]
+    differs = np.flatnonzero((heads != heads[0]).any(axis=1))
+    n = int(differs[0]) if differs.size else count
+    return (n, size) if n >= _RUN_MIN else (0, 0)
 
 
 def _scan_chunk(scan: _Scan, data: bytes) -> None:
@@ -146,8 +165,19 @@ def _scan_chunk(scan: _Scan, data: bytes) -> None:
     """
     starts: dict[int, list[int]] = {}
     stops: dict[int, list[int]] = {}
+    raw = np.frombuffer(data, dtype=np.uint8)
     pos, end = 0, len(data)
     while pos < end:
+        n_run, size = _message_run(raw, pos)
+        if n_run:  # a run of same-channel, same-size message records, taken at once
+            channel_id = int(raw[pos + 9]) | (int(raw[pos + 10]) << 8)
+            first = pos + 9 + _MESSAGE_HEAD_BYTES + size * np.arange(n_run, dtype=np.int64)
+            starts.setdefault(channel_id, []).extend(first.tolist())
+            stops.setdefault(channel_id, []).extend(
+                (first + size - 9 - _MESSAGE_HEAD_BYTES).tolist()
+            )
+            pos += size * n_run
+            continue
         if pos + 9 > end:
             raise ValueError("torn record header in chunk")
         opcode, length = _RECORD_HEAD.unpack_from(data, pos)
@@ -169,7 +199,6 @@ def _scan_chunk(scan: _Scan, data: bytes) -> None:
             channel = Channel.read(_stream(data[body:stop]))
             scan.channels[channel.id] = channel
         pos = stop
-    raw = np.frombuffer(data, dtype=np.uint8)
     for channel_id, first in starts.items():
         a = np.asarray(first, dtype=np.int64)
         sizes = np.asarray(stops[channel_id], dtype=np.int64) - a
