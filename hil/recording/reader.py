@@ -171,10 +171,10 @@ def _scan_chunk(scan: _Scan, data: bytes) -> None:
         n_run, size = _message_run(raw, pos)
         if n_run:  # a run of same-channel, same-size message records, taken at once
             channel_id = int(raw[pos + 9]) | (int(raw[pos + 10]) << 8)
-            first = pos + 9 + _MESSAGE_HEAD_BYTES + size * np.arange(n_run, dtype=np.int64)
-            starts.setdefault(channel_id, []).extend(first.tolist())
+            run = pos + 9 + _MESSAGE_HEAD_BYTES + size * np.arange(n_run, dtype=np.int64)
+            starts.setdefault(channel_id, []).extend(run.tolist())
             stops.setdefault(channel_id, []).extend(
-                (first + size - 9 - _MESSAGE_HEAD_BYTES).tolist()
+                (run + size - 9 - _MESSAGE_HEAD_BYTES).tolist()
             )
             pos += size * n_run
             continue
