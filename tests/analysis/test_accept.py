@@ -92,3 +92,33 @@ def test_pytest_flights_plugin(recordings: dict[str, Path], pytester: pytest.Pyt
     assert n_items % 2 == 0 and n_items >= 2 * 10
     assert outcomes.get("failed", 0) >= 2
     result.stdout.fnmatch_lines(["*exp1_t1_pd.mcap*swing*"])
+
+
+def test_refit_and_baseline_logs(
+    recordings: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--refit flies the baselines on the fitted coefficients; --baseline-log uses a given log."""
+    capsys.readouterr()
+    assert main(["accept", str(recordings["adaptive"]), "--refit", "--json"]) == 0
+    refit = json.loads(capsys.readouterr().out)
+    assert refit["passed"] is True
+    code = main(
+        ["accept", str(recordings["adaptive"]), "--baselines", "",
+         "--baseline-log", str(recordings["pd"]), "--json"]
+    )  # fmt: skip
+    given = json.loads(capsys.readouterr().out)
+    assert code == 0
+    swing = next(c for c in given["criteria"] if c["name"] == "swing_max_x")
+    assert set(swing["baselines"]) == {"pd"}
+
+
+def test_scenario_without_baseline_gains(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A scenario with no [controller.pd] table cannot fly that baseline: exit 2, one line."""
+    out = tmp_path / "g1.mcap"
+    assert main(["sim", "sim1_group1", "--out", str(out), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["accept", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "no [controller.pd] table" in err and err.count("\n") == 1
