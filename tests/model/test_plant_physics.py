@@ -7,8 +7,6 @@ with cmd = [f, tau_x, tau_y, tau_z, f_l].
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -29,7 +27,6 @@ from hil.model.state import (
 
 H = 1e-3  # plant step (s), as in the sim
 NO_DRAG = {"d_alpha": (0.0, 0.0, 0.0, 0.0), "d_p": 0.0, "D_Omega": (0.0, 0.0, 0.0)}
-_ADVANCE_ARGS = list(inspect.signature(dyn.advance.py_func).parameters)
 
 
 def make_env(
@@ -52,19 +49,13 @@ def make_env(
 def run(
     x: np.ndarray, cmd: np.ndarray, p: np.ndarray, env: np.ndarray, n: int, h: float = H
 ) -> tuple[int, float, np.ndarray]:
-    """advance(x, cmd, p, env, h, n); no extra disturbances beyond the wind packed in env."""
-    args: list[object] = [x, np.asarray(cmd, dtype=float), p, env, h, n]
-    if len(_ADVANCE_ARGS) > 6:  # advance(..., t0, impulses, gusts, wind)
-        from hil.model.disturbances import pack_gusts, pack_impulses
+    """advance x by n plant steps; no disturbances beyond the wind packed in env."""
+    from hil.model.disturbances import pack_gusts, pack_impulses
 
-        extra = {
-            "t0": 0.0,
-            "impulses": pack_impulses([]),
-            "gusts": pack_gusts([]),
-            "wind": env[dyn.E_WIND : dyn.E_WIND + 3].copy(),
-        }
-        args += [extra[name] for name in _ADVANCE_ARGS[6:]]
-    flags, tension, td = dyn.advance(*args)
+    wind = env[dyn.E_WIND : dyn.E_WIND + 3].copy()
+    flags, tension, td = dyn.advance(
+        x, np.asarray(cmd, dtype=float), p, env, h, n, 0.0, pack_impulses([]), pack_gusts([]), wind
+    )
     return int(flags), float(tension), np.asarray(td)
 
 
