@@ -173,9 +173,7 @@ def _scan_chunk(scan: _Scan, data: bytes) -> None:
             channel_id = int(raw[pos + 9]) | (int(raw[pos + 10]) << 8)
             run = pos + 9 + _MESSAGE_HEAD_BYTES + size * np.arange(n_run, dtype=np.int64)
             starts.setdefault(channel_id, []).extend(run.tolist())
-            stops.setdefault(channel_id, []).extend(
-                (run + size - 9 - _MESSAGE_HEAD_BYTES).tolist()
-            )
+            stops.setdefault(channel_id, []).extend((run + size - 9 - _MESSAGE_HEAD_BYTES).tolist())
             pos += size * n_run
             continue
         if pos + 9 > end:
