@@ -122,6 +122,87 @@ def _print_sim_summary(summary: dict[str, Any]) -> None:
             print(f"  landing        released: {land['released']}, on platform: no")
 
 
+def _print_bench_summary(result: dict[str, Any]) -> None:
+    print(
+        f"{result['scenario']} / {result['controller']} on the bench ({result['mode']}): "
+        f"{result['status']}{' (' + result['reason'] + ')' if result['reason'] else ''}"
+    )
+    print(f"  recording      {result['log']}")
+    print(f"  process logs   {result['run_dir']}")
+    m = result["metrics"]
+    if "theta_x_max_deg" in m:
+        print(
+            f"  swing (II)     max {m['theta_x_max_deg']:.3f} / {m['theta_y_max_deg']:.3f} deg, "
+            f"RMS {m['theta_x_rms_deg']:.3f} / {m['theta_y_rms_deg']:.3f} deg (theta_x / theta_y)"
+        )
+    if "e_x_max" in m:
+        mx = " ".join(f"{m[f'e_{a}_max']:.4f}" for a in "xyzl")
+        rms = " ".join(f"{m[f'e_{a}_rms']:.4f}" for a in "xyzl")
+        print(f"  errors (III)   max {mx} m, RMS {rms} m (x y z l)")
+    land = result["landing"]
+    if land["landed_on_platform"]:
+        off = land["offset"]
+        print(
+            f"  landing        on the platform, offset ({off[0]:+.3f}, {off[1]:+.3f}) m, "
+            f"touchdown speed {land['touchdown_speed']:.2f} m/s"
+        )
+    elif land["released"]:
+        print("  landing        released, not on the platform")
+    if "timing" in result:
+        tm = result["timing"]
+        print(
+            f"  timing         mocap -> vehicle p50 {tm['latency_p50_ms']:.2f} ms, "
+            f"p99 {tm['latency_p99_ms']:.2f} ms, deadline misses {tm['deadline_miss_ratio']:.4%}"
+        )
+    for e in result["events"]:
+        if e["kind"] in (
+            "abort",
+            "fault",
+            "px4_fault",
+            "winch_fault",
+            "winch_hold",
+            "driver_late",
+            "mocap_stale",
+            "stop",
+        ):
+            print(f"  event {e['t']:7.3f} s  {e['kind']}: {e['detail']}")
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from hil.bench import BenchOptions, load_profile, run_bench
+    from hil.bench.profile import BenchProfile
+    from hil.scenario.loader import resolve_scenario_path
+
+    path = resolve_scenario_path(args.scenario)
+    profile = load_profile(args.profile) if args.profile else BenchProfile()
+    if args.connect or args.listen:
+        from dataclasses import replace
+
+        profile = replace(profile, connect=args.connect or "", listen=args.listen or "")
+    options = BenchOptions(
+        lockstep=not args.realtime,
+        controller=args.controller,
+        out=args.out,
+        profile=profile,
+    )
+    say = (lambda msg: print(f"hil bench: {msg}", file=sys.stderr)) if not args.json else None
+    viewer = None
+    if args.viewer:
+        from hil.bench.live import viewer_from_env
+
+        viewer = viewer_from_env()
+    try:
+        result = run_bench(path, options, progress=say, on_bus=viewer.attach if viewer else None)
+    finally:
+        if viewer is not None:
+            viewer.close()
+    if args.json:
+        print(json.dumps(result, default=float))
+    else:
+        _print_bench_summary(result)
+    return 0 if result["status"] == "complete" else EXIT_FAIL
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     with _progress(f"sim {args.scenario}", not args.json and sys.stderr.isatty()) as cb:
         summary = run_sim(
@@ -387,6 +468,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--junit", type=Path, default=None, help="write JUnit XML here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_accept)
+
+    p = sub.add_parser(
+        "bench", help="fly a scenario over the bus: emulator, drivers and controller as processes"
+    )
+    p.add_argument("scenario", help="scenario file or bundled name (see `hil scenarios`)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="simulated clock (the default)")
+    mode.add_argument("--realtime", action="store_true", help="1 kHz on the wall clock")
+    p.add_argument("--controller", default=None, help="controller of the scenario to fly")
+    p.add_argument("--profile", type=Path, default=None, help="hardware profile (TOML)")
+    p.add_argument("--connect", default=None, help="join this router instead of opening one")
+    p.add_argument("--listen", default=None, help="where the run's own router listens")
+    p.add_argument("--out", type=Path, default=None, help="recording path")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--viewer", action="store_true", help="stream the run live to rerun")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("view", help="open a rerun viewer on a flight, or save it with --out")
     p.add_argument("log")

@@ -9,6 +9,7 @@ USAGE_ERROR_NAMES = {
     "TrajectoryError",
     "RecordingError",
     "IngestError",
+    "ProfileError",
 }
 
 

@@ -210,6 +210,7 @@ class Px4Driver(Driver):
         self._leaving_offboard = False
         self._next_heartbeat = 0.0
         self._next_setpoint = 0.0
+        self._stamp_ms: int | None = None  # time_boot_ms of the setpoint (None: own clock)
 
     # lifecycle hooks ---------------------------------------------------------------------
     def _on_configure(self) -> None:
@@ -253,8 +254,16 @@ class Px4Driver(Driver):
                 self._offboard_engaged = False
 
     # cycle -------------------------------------------------------------------------------
-    def write(self, f: float, tau_flu: np.ndarray) -> CycleStatus:
-        """Set the thrust (N) and body torque (FLU, N m) to stream; non-finite is refused."""
+    def write(
+        self, f: float, tau_flu: np.ndarray, stamp_ms: int | None = None, send_now: bool = False
+    ) -> CycleStatus:
+        """Set the thrust (N) and body torque (FLU, N m) to stream; non-finite is refused.
+
+        ``send_now`` sends the setpoint at once as well (the bench does, so that a command
+        reaches the vehicle one link hop after the controller made it); ``stamp_ms`` then goes
+        into ``time_boot_ms`` (the bench sends the bus time of the mocap frame the command
+        answers, by which the emulator matches command to frame).
+        """
         status = self._check()
         if status is not CycleStatus.OK:
             return self._cycle(status)
@@ -268,6 +277,10 @@ class Px4Driver(Driver):
         with self._cond:
             self._setpoint = (throttle, rates)
             self._setpoint_time = time.monotonic()
+            if stamp_ms is not None:
+                self._stamp_ms = int(stamp_ms) & 0xFFFFFFFF
+        if send_now:
+            self._stream_once(time.monotonic())
         return self._cycle(CycleStatus.OK)
 
     def read(self) -> CycleStatus:
@@ -569,6 +582,7 @@ class Px4Driver(Driver):
         with self._cond:
             fresh = self._activating or timeout is None or now - self._setpoint_time <= timeout
             throttle, rates = self._setpoint
+            stamp_ms = self._stamp_ms
         if not fresh:
             return  # a stalled controller: let the vehicle's offboard-loss failsafe act
         values = [float(rates[0]), float(rates[1]), float(rates[2]), float(throttle)]
@@ -576,6 +590,8 @@ class Px4Driver(Driver):
             return
         cfg = self.config
         time_boot_ms = int((now - self._t0) * 1000.0) & 0xFFFFFFFF
+        if stamp_ms is not None:
+            time_boot_ms = stamp_ms
         self._send(
             lambda mav: mav.set_attitude_target_send(
                 time_boot_ms,

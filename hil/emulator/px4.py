@@ -155,6 +155,7 @@ class Px4Faults:
     drop_heartbeats: bool = False  # everything else still goes out
     stop_answering: bool = False  # commands, requests and pings are ignored (no ack, no action)
     latency_s: float = 0.0  # added one-way delay, each direction
+    drop_input: bool = False  # the link is cut towards the vehicle: every datagram is lost
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,7 @@ class SetpointRecord:
     rates_frd: tuple[float, float, float]
     thrust: float
     source: tuple[int, int]
+    time_boot_ms: int = 0  # the sender's stamp (the bench's drivers send the command's bus time)
 
 
 # ------------------------------------------------------------------------------------------
@@ -403,6 +405,8 @@ class Px4Standin:
         self._sp_rates = np.zeros(3)
         self._sp_thrust = 0.0
         self._setpoint_log: deque[SetpointRecord] = deque(maxlen=20000)
+        # called with each accepted setpoint (the bench measures its latency with it)
+        self.on_setpoint: Callable[[SetpointRecord], None] | None = None
         self._x = initial_state(np.zeros(4))
         self._v_prev: np.ndarray | None = None
         self._accel_world = np.zeros(3)
@@ -575,6 +579,8 @@ class Px4Standin:
             except OSError:  # e.g. ICMP port unreachable reported on the next recv
                 return
             self.counters.datagrams += 1
+            if self.faults.drop_input:
+                continue
             for msg in self._parse_datagram(data):
                 self._inbox.append((self.t + self.faults.latency_s, (msg, addr)))
 
@@ -648,7 +654,10 @@ class Px4Standin:
         self._sp_last_t = t
         self._sp_rates = np.clip(np.array(rates), -self.config.max_rate, self.config.max_rate)
         self._sp_thrust = float(np.clip(thrust, 0.0, 1.0))
-        self._setpoint_log.append(SetpointRecord(t, mask, rates, thrust, src))
+        record = SetpointRecord(t, mask, rates, thrust, src, int(msg.time_boot_ms))
+        self._setpoint_log.append(record)
+        if self.on_setpoint is not None:
+            self.on_setpoint(record)
 
     def _on_command(self, msg: Any, src: tuple[int, int]) -> None:
         if self.faults.stop_answering:

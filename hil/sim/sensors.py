@@ -27,6 +27,27 @@ def q_from_markers(p_quad: np.ndarray, p_payload: np.ndarray) -> np.ndarray:
     return np.array([p_quad[0], p_quad[1], p_quad[2], l, theta_x, theta_y])
 
 
+class MarkerEstimator:
+    """q from each marker frame and qdot from the first-order filtered difference (module doc)."""
+
+    def __init__(self, rate_filter_s: float) -> None:
+        self.tau = rate_filter_s
+        self.q: np.ndarray | None = None  # None until the first frame
+        self.qd = np.zeros(6)
+        self.t_last = 0.0
+
+    def update(self, t_frame: float, p_quad: np.ndarray, p_payload: np.ndarray) -> None:
+        """Take the frame captured at ``t_frame`` (s)."""
+        q_new = q_from_markers(p_quad, p_payload)
+        if self.q is not None:
+            dt = t_frame - self.t_last
+            if dt > 0:
+                a = self.tau / (self.tau + dt)
+                self.qd = a * self.qd + (1.0 - a) * (q_new - self.q) / dt
+        self.q = q_new
+        self.t_last = t_frame
+
+
 class MocapSensor:
     """Sampled, delayed, noisy marker positions turned into the controller's q and qdot."""
 
@@ -44,9 +65,7 @@ class MocapSensor:
         self.tau = rate_filter_s
         self.rng = rng
         self._queue: collections.deque[tuple[float, np.ndarray, np.ndarray]] = collections.deque()
-        self._q: np.ndarray | None = None
-        self._qd = np.zeros(6)
-        self._t_last = 0.0
+        self.estimator = MarkerEstimator(rate_filter_s)
         self.last_markers = (np.full(3, np.nan), np.full(3, np.nan))  # last delivered frame
         self.last_captured = self.last_markers  # last frame taken
 
@@ -65,22 +84,14 @@ class MocapSensor:
         that have arrived by t (captured at least latency_s earlier)."""
         while self._queue and self._queue[0][0] <= t + 1e-12:
             t_frame, quad, pay = self._queue.popleft()
-            q_new = q_from_markers(quad, pay)
+            self.estimator.update(t_frame, quad, pay)
             self.last_markers = (quad, pay)
-            if self._q is None:
-                self._q = q_new
-            else:
-                dt = t_frame - self._t_last
-                if dt > 0:
-                    a = self.tau / (self.tau + dt)
-                    self._qd = a * self._qd + (1.0 - a) * (q_new - self._q) / dt
-                self._q = q_new
-            self._t_last = t_frame
         y = np.empty(19)
-        if self._q is None:  # nothing arrived yet: hold the true initial state
+        est = self.estimator
+        if est.q is None:  # nothing arrived yet: hold the true initial state
             y[0:12] = x[0:12]
         else:
-            y[0:6] = self._q
-            y[6:12] = self._qd
+            y[0:6] = est.q
+            y[6:12] = est.qd
         y[12:19] = x[12:19]
         return y

@@ -1,0 +1,299 @@
+"""The controller process of the bench: the scenario's controller on motion-capture frames, the
+release trigger (Algorithm 1 through the relay's two-step protocol) and the safety monitor.
+
+It is the same :class:`hil.control.Controller` as in ``hil sim``, fed as ``hil sim --sensor``
+feeds it: q from the quadrotor and payload markers, qdot from the first-order filtered
+difference (:class:`hil.sim.sensors.MarkerEstimator`); attitude from the quadrotor's 6-DOF body
+and body rates from the difference of successive attitudes (the bench's choice: the Qualisys
+body stands in for the autopilot's estimate, which the paper's hardware used).
+
+Ticks: in lockstep, every ``hil/clock`` message at a controller instant (the emulator publishes
+the frame first, then the clock); in real time, the arrival of the payload marker of a frame.
+Each tick publishes ``hil/cmd/px4`` (ControlInput), ``hil/cmd/winch`` (JointState effort = f_l),
+the reference and the adaptive estimates, all stamped with the frame's bus time.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from hil.bench.nodes import MOCAP_ABORT_S, MOCAP_HOLD_S, NS_PER_S, publish_event
+from hil.bus import Bus, Received, keys, msgs
+from hil.scenario.loader import Scenario
+from hil.sim.release import release_condition
+from hil.sim.sensors import MarkerEstimator
+from hil.sim.simulator import DIVERGENCE_ERROR_M, SWING_LIMIT_RAD, make_controller
+
+GEOFENCE_M = 1.5  # |xi - xi_d| beyond this on any axis aborts the flight
+
+
+def body_rates(q_prev: np.ndarray, q_now: np.ndarray, dt: float) -> np.ndarray:
+    """Body angular rate (rad/s) that turns q_prev into q_now in dt: 2 vec(q_prev^-1 q_now)/dt."""
+    w0, x0, y0, z0 = q_prev
+    w1, x1, y1, z1 = q_now
+    # conj(q_prev) * q_now
+    w = w0 * w1 + x0 * x1 + y0 * y1 + z0 * z1
+    v = np.array(
+        [
+            w0 * x1 - x0 * w1 - y0 * z1 + z0 * y1,
+            w0 * y1 + x0 * z1 - y0 * w1 - z0 * x1,
+            w0 * z1 - x0 * y1 + y0 * x1 - z0 * w1,
+        ]
+    )
+    if w < 0.0:
+        w, v = -w, -v
+    angle = 2.0 * math.atan2(float(np.linalg.norm(v)), w)
+    n = float(np.linalg.norm(v))
+    return (angle / dt) * (v / n) if n > 1e-12 else np.zeros(3)
+
+
+class BenchController:
+    """One flight's controller on the bus (see the module docstring)."""
+
+    def __init__(
+        self, scenario: Scenario, bus: Bus, *, lockstep: bool, controller: str | None = None
+    ) -> None:
+        self.scenario = scenario
+        self.bus = bus
+        self.lockstep = lockstep
+        self.ctrl = make_controller(scenario, controller)
+        self.estimator = MarkerEstimator(scenario.sensor.rate_filter_s)
+        self.period_ns = round(NS_PER_S / scenario.sim.control_hz)
+        self.t0_ns: int | None = None  # from the emulator's flight_start event
+        self.state = "inactive"
+        self.finished = False
+        self.aborted: str | None = None
+        self._lock = threading.Lock()
+        self._frames: dict[int, dict[str, Any]] = {}
+        self._last_frame_t: float | None = None
+        self._last_frame_mono = time.monotonic()
+        self._q_prev: tuple[float, np.ndarray] | None = None
+        self._out = np.zeros(8)
+        self._stale_reported = False
+        self._release_armed_at: float | None = None
+        self._release_sent = False
+        self.released = False
+        self._v_pay = MarkerEstimatorVelocity(scenario.sensor.rate_filter_s)
+        self._v_plat = MarkerEstimatorVelocity(scenario.sensor.rate_filter_s)
+        p = scenario.plant
+        self._hover = np.array([(p.M + p.m) * p.g, 0.0, 0.0, 0.0, -p.m * p.g, 0.0, 0.0, 0.0])
+        self.ticks = 0
+        self._warm_up()
+        self.flying = False  # set by the emulator's flight_start event
+
+    def _warm_up(self) -> None:
+        """Load the compiled control law now (the first call takes ~0.5 s), then start clean."""
+        from hil.sim.simulator import start_state
+
+        x = start_state(self.scenario)
+        self.ctrl.update(x[0:19].copy(), self._reference(0.0))
+        self.ctrl.reset()
+
+    def start(self) -> None:
+        bus = self.bus
+        bus.subscribe(keys.STATE_RELAY)
+        bus.subscribe(keys.STATE_PX4)
+        bus.subscribe(keys.EVENTS, self._on_event)
+        for key in (keys.MOCAP_QUADROTOR, keys.MOCAP_PAYLOAD, keys.MOCAP_PLATFORM):
+            bus.subscribe(key, self._on_body)
+        if self.lockstep:
+            bus.subscribe(keys.CLOCK, self._on_clock)
+        self.state = "active"
+
+    def close(self) -> None:
+        self.state = "inactive"
+
+    # --- inputs ---------------------------------------------------------------------------
+    def _on_event(self, received: Received) -> None:
+        kind = received.msg.kind
+        if kind == "flight_start":
+            self.t0_ns = msgs.stamp_ns(received.msg)
+            self.flying = True
+        elif kind == "flight_end" or (kind == "stop" and received.msg.detail):
+            self.finished = True
+        elif kind == "px4_fault":
+            self.abort(f"PX4: {received.msg.detail}")
+
+    def _on_body(self, received: Received) -> None:
+        t_ns = msgs.stamp_ns(received.msg)
+        name = received.key.rsplit("/", 1)[-1]
+        with self._lock:
+            frame = self._frames.setdefault(t_ns, {})
+            frame[name] = msgs.pose_of(received.msg)
+            if len(self._frames) > 50:
+                self._frames.pop(min(self._frames))
+        if not self.lockstep and name == "payload" and "quadrotor" in frame:
+            self.tick(t_ns)
+
+    def _on_clock(self, received: Received) -> None:
+        t_ns = msgs.stamp_ns(received.msg)
+        if t_ns % self.period_ns == 0:
+            self.tick(t_ns)
+
+    # --- one controller tick --------------------------------------------------------------
+    def tick(self, t_ns: int) -> None:
+        if self.aborted is not None or not self.flying or self.t0_ns is None:
+            return
+        with self._lock:
+            frame = self._frames.pop(t_ns, None)
+            for old in [k for k in self._frames if k < t_ns]:
+                self._frames.pop(old)
+        t = (t_ns - self.t0_ns) / NS_PER_S
+        if t < 0.0:
+            return
+        self.ticks += 1
+        if frame is not None and "quadrotor" in frame and "payload" in frame:
+            out = self._control(t, frame)
+        else:
+            out = self._without_frame(t)
+        if out is None:
+            return
+        self._publish(t_ns, t, out)
+
+    def _control(self, t: float, frame: dict[str, Any]) -> np.ndarray | None:
+        p_quad, q_wxyz = frame["quadrotor"]
+        p_pay, _ = frame["payload"]
+        if self._last_frame_t is not None and t - self._last_frame_t >= MOCAP_HOLD_S:
+            self.estimator = MarkerEstimator(self.scenario.sensor.rate_filter_s)
+            self._q_prev = None
+            publish_event(
+                self.bus, "mocap_back", f"frames again after {t - self._last_frame_t:.2f} s"
+            )
+            self._stale_reported = False
+        self.estimator.update(t, p_quad, p_pay)
+        omega = np.zeros(3)
+        if self._q_prev is not None and t > self._q_prev[0]:
+            omega = body_rates(self._q_prev[1], q_wxyz, t - self._q_prev[0])
+        self._q_prev = (t, q_wxyz)
+        self._last_frame_t = t
+        self._last_frame_mono = time.monotonic()
+        assert self.estimator.q is not None
+        y = np.concatenate([self.estimator.q, self.estimator.qd, q_wxyz, omega])
+        ref = self._reference(t)
+        if not self.released:
+            swing = max(abs(y[4]), abs(y[5]))
+            if swing > SWING_LIMIT_RAD:
+                self.abort(f"swing {math.degrees(swing):.0f} deg beyond the limit")
+                return None
+        err = np.abs(y[0:3] - ref[0:3])
+        if np.max(err) > min(GEOFENCE_M, DIVERGENCE_ERROR_M):
+            self.abort(f"geofence: tracking error {np.max(err):.2f} m")
+            return None
+        self._release_logic(t, y, p_pay, frame.get("platform"))
+        return np.asarray(self.ctrl.update(y, ref), dtype=float)
+
+    def _without_frame(self, t: float) -> np.ndarray | None:
+        gap = t if self._last_frame_t is None else t - self._last_frame_t
+        if gap < MOCAP_HOLD_S:
+            return self._out.copy()  # a dropped frame: hold the last command
+        if gap < MOCAP_ABORT_S:
+            if not self._stale_reported:
+                self._stale_reported = True
+                publish_event(
+                    self.bus, "mocap_stale", "no frames: hover thrust, zero rates, winch hold"
+                )
+            return self._hover.copy()
+        self.abort(f"no motion capture for {gap:.2f} s")
+        return None
+
+    def _reference(self, t: float) -> np.ndarray:
+        s = self.scenario.trajectory.sample(np.array([t]))
+        return np.concatenate([s.pos[0], s.vel[0], s.acc[0]])
+
+    def _release_logic(
+        self, t: float, y: np.ndarray, p_pay: np.ndarray, platform: tuple[np.ndarray, Any] | None
+    ) -> None:
+        rel = self.scenario.release
+        v_pay = self._v_pay.update(t, p_pay)
+        if platform is None or not rel.enabled or self.released:
+            return
+        p_plat = platform[0]
+        v_plat = self._v_plat.update(t, p_plat)
+        relay = self.bus.latest(keys.STATE_RELAY)
+        if relay is not None and self._release_sent and not relay.msg.energized:
+            self.released = True
+            self.ctrl.release()
+            publish_event(self.bus, "release_seen", "the relay reports open", tuple(p_pay))
+            return
+        if relay is None or t < rel.earliest_s:
+            return
+        if self._release_armed_at is not None:
+            if relay.msg.armed and not self._release_sent:
+                self.bus.publish(keys.CMD_RELEASE, msgs.bool_msg(True))
+                self._release_sent = True
+            elif t - self._release_armed_at > 1.0:
+                self._release_armed_at = None  # the arm did not take: try again
+                self._release_sent = False
+            return
+        v_rel = v_pay - np.array([v_plat[0], v_plat[1], v_plat[2]])
+        if release_condition(p_pay, p_plat, self.scenario.platform.size, rel, y[4:6], v_rel):
+            self.bus.publish(
+                keys.CMD_RELEASE_ARM, msgs.release_arm(self.bus.now_ns(), relay.msg.challenge)
+            )
+            self._release_armed_at = t
+            publish_event(
+                self.bus, "release_trigger", "Algorithm 1 condition met", (*p_pay, *p_plat)
+            )
+
+    # --- output ---------------------------------------------------------------------------
+    def _publish(self, t_ns: int, t: float, out: np.ndarray) -> None:
+        self._out = out
+        bus = self.bus
+        bus.publish(keys.CMD_PX4, msgs.fixed(keys.CONTROL_INPUT, t_ns, out[0:8]))
+        bus.publish(keys.CMD_WINCH, msgs.joint_state(t_ns, ["winch"], effort=[float(out[4])]))
+        bus.publish(keys.CTRL_REFERENCE, msgs.fixed(keys.REFERENCE, t_ns, self._reference(t)))
+        bus.publish(
+            keys.CTRL_ESTIMATES, msgs.fixed(keys.ADAPTIVE_ESTIMATES, t_ns, self.ctrl.state[0:8])
+        )
+
+    def watch(self) -> None:
+        """Called at ~50 Hz: before the flight, stream the hover command (the drivers activate
+        on it and their command watchdogs stay fed); in real time, the stale-mocap reactions."""
+        if self.aborted is not None:
+            return
+        if not self.flying:
+            self._out = self._hover.copy()
+            t_ns = self.bus.now_ns()
+            self._publish(t_ns, 0.0, self._out)
+            return
+        if self.lockstep or self.t0_ns is None:
+            return
+        if self._last_frame_t is None:
+            return
+        gap = time.monotonic() - self._last_frame_mono
+        if gap >= MOCAP_HOLD_S:
+            t_ns = self.bus.now_ns()
+            out = self._without_frame(self._last_frame_t + gap)
+            if out is not None:
+                self._publish(t_ns, (t_ns - self.t0_ns) / NS_PER_S, out)
+
+    def abort(self, reason: str) -> None:
+        """Stop commanding: PX4's offboard-loss failsafe takes over, the winch driver holds."""
+        if self.aborted is None:
+            self.aborted = reason
+            self.state = "aborted"
+            publish_event(self.bus, "abort", reason)
+
+
+class MarkerEstimatorVelocity:
+    """Filtered difference of one marker's position (m/s), as the rate estimator of q."""
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau = tau_s
+        self._p: np.ndarray | None = None
+        self._t = 0.0
+        self.v = np.zeros(3)
+
+    def update(self, t: float, p: np.ndarray) -> np.ndarray:
+        if self._p is not None and t > self._t:
+            dt = t - self._t
+            a = self.tau / (self.tau + dt)
+            self.v = a * self.v + (1.0 - a) * (np.asarray(p) - self._p) / dt
+        self._p = np.asarray(p, dtype=float).copy()
+        self._t = t
+        return self.v

@@ -1,0 +1,391 @@
+"""The bench's processes: ``python -m hil.bench.nodes ROLE ...`` (the runner starts them).
+
+Roles: ``emulator`` (the plant and the device stand-ins), ``px4``, ``winch``, ``relay``,
+``platform`` (the drivers), ``controller`` (the paper's controller, the release trigger and the
+safety monitor). Each joins the run's router as a Zenoh client, beats ``hil/heartbeat/ROLE``
+with its lifecycle state, and on SIGINT / SIGTERM, on a fault or at the end of the flight
+reaches its safe state before it exits (DESIGN.md §6): the PX4 driver leaves offboard, the winch
+holds, the relay keeps the payload, the platform stops.
+
+Safe reactions (documented in the README's bench section):
+
+* mocap stale for ``MOCAP_HOLD_S`` (controller): hover thrust and zero body rates, winch hold
+  force, until frames return (the rate estimator restarts); stale for ``MOCAP_ABORT_S``: abort,
+  the controller stops commanding, PX4's own offboard-loss failsafe holds then lands, the winch
+  driver holds.
+* commands stale for ``COMMAND_TIMEOUT_S`` (winch, platform): hold / stop.
+* the vehicle leaves offboard by itself (failsafe) or its link is lost (px4 driver): reported on
+  ``hil/state/px4`` and as an event; the controller aborts.
+* geofence or swing limit broken (controller): abort as above.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.bus import Bus, BusConfig, ClockSource, HeartbeatPublisher, Received, keys, msgs
+from hil.bus.codec import message_class
+
+NS_PER_S = 1_000_000_000
+COMMAND_TIMEOUT_S = 0.5
+MOCAP_HOLD_S = 0.1
+MOCAP_ABORT_S = 1.0
+ROLES = ("emulator", "px4", "winch", "relay", "platform", "controller")
+
+
+class Stop:
+    """Set by SIGINT / SIGTERM; nodes poll it."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.event.set())
+
+    def __bool__(self) -> bool:
+        return self.event.is_set()
+
+    def wait(self, seconds: float) -> bool:
+        return self.event.wait(seconds)
+
+
+def log(role: str, text: str) -> None:
+    """One line on the process's output (the runner keeps it in the run directory)."""
+    print(f"{time.strftime('%H:%M:%S')} {role}: {text}", flush=True)
+
+
+def event_msg(t_ns: int, kind: str, detail: str = "", values: tuple[float, ...] = ()) -> Any:
+    return message_class(keys.EVENT)(
+        stamp=msgs.time_msg(t_ns), kind=kind, detail=detail, values=np.asarray(values, float)
+    )
+
+
+def publish_event(bus: Bus, kind: str, detail: str = "", values: tuple[float, ...] = ()) -> None:
+    bus.publish(keys.EVENTS, event_msg(bus.now_ns(), kind, detail, values))
+
+
+def open_bus(args: argparse.Namespace, role: str, clock_master: bool = False) -> Bus:
+    clock = ClockSource.LOCKSTEP if args.lockstep else ClockSource.WALL
+    config = BusConfig(
+        mode="client",
+        connect=(args.connect,),
+        process=role,
+        clock=clock,
+        clock_master=clock_master and args.lockstep,
+    )
+    return Bus(config).open()
+
+
+def load(args: argparse.Namespace) -> Any:
+    from hil.scenario.loader import load_scenario
+
+    return load_scenario(args.scenario)
+
+
+# --- emulator -------------------------------------------------------------------------------
+
+
+def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
+    from hil.emulator.plant import EmulatorFaults, MocapOptions, PlantEmulator
+
+    scenario = load(args)
+    faults = EmulatorFaults(**json.loads(args.faults)) if args.faults else EmulatorFaults()
+    mocap = MocapOptions(**json.loads(args.mocap)) if args.mocap else MocapOptions()
+    bus = open_bus(args, "emulator", clock_master=True)
+    emu = PlantEmulator(scenario, bus, lockstep=args.lockstep, mocap=mocap, faults=faults)
+    beat = HeartbeatPublisher(bus, "emulator", state=lambda: emu.status).start()
+    try:
+        Path(args.ready_file).write_text(json.dumps(emu.endpoints()))
+        emu.preflight(timeout_s=float(os.environ.get("HIL_BENCH_PREFLIGHT_S", "60")))
+        emu.run()
+        summary = {"status": emu.status, "late": emu.late, "frames": emu.frames_sent}
+        if not args.lockstep:
+            summary["timing"] = emu.timing.summary()
+        publish_event(bus, "emulator_summary", json.dumps(summary))
+        while not stop:  # keep serving the devices while the drivers shut down
+            emu.idle(0.1)
+    finally:
+        beat.stop()
+        emu.close()
+        bus.close()
+    return 0
+
+
+# --- drivers --------------------------------------------------------------------------------
+
+
+def run_px4(args: argparse.Namespace, stop: Stop) -> int:
+    from drivers.base import DriverState
+    from drivers.px4.driver import Px4Driver, Px4DriverConfig
+    from drivers.px4.mapping import Px4Mapping
+
+    scenario = load(args)
+    bus = open_bus(args, "px4")
+    driver = Px4Driver(
+        Px4DriverConfig(url=args.url, mapping=Px4Mapping.from_params(scenario.plant))
+    )
+    beat = HeartbeatPublisher(bus, "px4", state=lambda: driver.state.value).start()
+    status_cls = message_class(keys.PX4_STATUS)
+    reported: set[str] = set()
+
+    def publish_status(t_ns: int) -> None:
+        v = driver.vehicle
+        bus.publish(
+            keys.STATE_PX4,
+            status_cls(
+                stamp=msgs.time_msg(t_ns),
+                connected=v.connected,
+                armed=v.armed,
+                offboard=v.in_offboard,
+                failsafe=v.failsafe,
+                offboard_lost=v.offboard_lost,
+                main_mode=v.main_mode,
+                sub_mode=v.sub_mode,
+                mode=v.mode,
+                heartbeat_age=min(v.heartbeat_age_s, 1e9),
+                state=driver.state.value,
+                detail=driver.status.detail,
+            ),
+        )
+
+    def on_command(received: Received) -> None:
+        values = msgs.fixed_values(received.msg)
+        t_ns = msgs.stamp_ns(received.msg)
+        if driver.state is DriverState.ACTIVE:
+            driver.write(float(values[0]), values[1:4], stamp_ms=t_ns // 1_000_000, send_now=True)
+        publish_status(t_ns)
+
+    try:
+        driver.configure()
+        log("px4", f"configured: {driver.vehicle.summary()}")
+        driver.activate()
+        log("px4", f"active: {driver.vehicle.summary()}")
+        bus.subscribe(keys.CMD_PX4, on_command)
+        while not stop:
+            driver.read()
+            v = driver.vehicle
+            if driver.state is DriverState.ERROR and "error" not in reported:
+                reported.add("error")
+                publish_event(bus, "px4_fault", f"driver error: {driver.status.detail}")
+            for flag, text in (
+                (v.offboard_lost, f"the vehicle left offboard by itself ({v.mode})"),
+                (v.failsafe, f"the vehicle reports a failsafe ({v.mode})"),
+                (not v.connected, "the vehicle's heartbeat is lost"),
+            ):
+                if flag and text not in reported:
+                    reported.add(text)
+                    publish_event(bus, "px4_fault", text)
+            publish_status(bus.now_ns())
+            stop.wait(0.1)
+    finally:
+        driver.close()
+        publish_status(bus.now_ns())
+        beat.stop()
+        bus.close()
+    return 0
+
+
+def run_winch(args: argparse.Namespace, stop: Stop) -> int:
+    from drivers.base import CycleStatus, DriverState
+    from drivers.dynamixel.winch import DynamixelWinch, WinchConfig
+    from hil.sim.simulator import start_state
+
+    scenario = load(args)
+    l0 = float(start_state(scenario)[3])
+    bus = open_bus(args, "winch")
+    winch = DynamixelWinch(
+        WinchConfig(port=args.port, baud=args.baud, dxl_id=args.dxl_id, l_zero=l0)
+    )
+    beat = HeartbeatPublisher(bus, "winch", state=lambda: winch.state.value).start()
+    inbox: queue.Queue[Received] = queue.Queue()
+    reported: set[str] = set()
+    try:
+        winch.configure()
+        log("winch", f"configured on {args.port}")
+        winch.activate()
+        log("winch", "active")
+        bus.subscribe(keys.CMD_WINCH, inbox.put)
+        last_cmd: float | None = None  # the watchdog starts with the first command
+        while not stop:
+            try:
+                received = inbox.get(timeout=0.05)
+            except queue.Empty:
+                if (
+                    winch.state is DriverState.ACTIVE
+                    and last_cmd is not None
+                    and time.monotonic() - last_cmd > COMMAND_TIMEOUT_S
+                ):
+                    publish_event(bus, "winch_hold", "no winch command for 0.5 s: the winch holds")
+                    winch.deactivate()
+                continue
+            last_cmd = time.monotonic()
+            t_ns = msgs.stamp_ns(received.msg)
+            status = CycleStatus.REJECTED
+            if winch.state is DriverState.ACTIVE:
+                status = winch.write(float(received.msg.effort[0]))
+                winch.read()
+            if (
+                status in (CycleStatus.FAULT, CycleStatus.TIMEOUT)
+                or winch.state is DriverState.ERROR
+            ):
+                text = f"winch {status.value}: {winch.status.detail}"
+                if text not in reported:
+                    reported.add(text)
+                    publish_event(bus, "winch_fault", text)
+            r = winch.reading
+            values = (r.l, r.l_dot, r.tension) if r is not None else (math.nan,) * 3
+            bus.publish(
+                keys.STATE_WINCH,
+                msgs.joint_state(t_ns, ["winch"], [values[0]], [values[1]], [values[2]]),
+            )
+    finally:
+        winch.close()
+        beat.stop()
+        bus.close()
+    return 0
+
+
+def run_relay(args: argparse.Namespace, stop: Stop) -> int:
+    from drivers.relay.driver import RelayConfig, RelayDriver
+
+    pin_factory: Any = None
+    if args.pin_factory == "mock":
+        from gpiozero.pins.mock import MockFactory
+
+        pin_factory = MockFactory()
+    else:
+        os.environ["GPIOZERO_PIN_FACTORY"] = args.pin_factory  # gpiozero picks it up
+    bus = open_bus(args, "relay")
+    relay = RelayDriver(
+        RelayConfig(pin=args.pin, watch=("controller",)), bus, pin_factory=pin_factory
+    )
+    beat = HeartbeatPublisher(bus, "relay", state=lambda: relay.state.value).start()
+    try:
+        relay.configure()
+        relay.activate()
+        while not stop:
+            relay.poll()
+            stop.wait(0.02)
+    finally:
+        relay.close()  # the pin stays driven: the payload stays held unless it was released
+        beat.stop()
+        bus.close()
+    return 0
+
+
+def run_platform(args: argparse.Namespace, stop: Stop) -> int:
+    from drivers.base import DriverState
+    from drivers.platform.driver import PlatformDriver, PlatformDriverConfig
+
+    scenario = load(args)
+    bus = open_bus(args, "platform")
+    driver = PlatformDriver(
+        PlatformDriverConfig(rate_hz=scenario.sim.control_hz),
+        bus,
+        trajectory=scenario.trajectory if scenario.platform.follow_trajectory else None,
+        t0_ns=None,  # set by the flight_start event
+    )
+    beat = HeartbeatPublisher(bus, "platform", state=lambda: driver.state.value).start()
+
+    def on_event(received: Received) -> None:
+        if received.msg.kind == "flight_start":
+            driver.t0_ns = msgs.stamp_ns(received.msg)
+
+    def on_mocap(received: Received) -> None:
+        driver.on_mocap(received)
+        if driver.state is DriverState.ACTIVE:
+            driver.step(msgs.stamp_ns(received.msg))
+
+    try:
+        driver.configure()
+        bus.subscribe(keys.EVENTS, on_event)
+        deadline = time.monotonic() + 30.0
+        while driver.pose_age_s() > driver.config.mocap_timeout_s and time.monotonic() < deadline:
+            stop.wait(0.02)
+        driver.activate()
+        bus.subscribe(keys.MOCAP_PLATFORM, on_mocap)
+        while not stop:
+            stop.wait(0.05)
+    finally:
+        driver.close()
+        beat.stop()
+        bus.close()
+    return 0
+
+
+def run_controller(args: argparse.Namespace, stop: Stop) -> int:
+    from hil.bench.controller import BenchController
+
+    scenario = load(args)
+    bus = open_bus(args, "controller")
+    node = BenchController(scenario, bus, lockstep=args.lockstep, controller=args.controller)
+    beat = HeartbeatPublisher(bus, "controller", state=lambda: node.state).start()
+    try:
+        node.start()
+        while not stop and not node.finished:
+            node.watch()
+            stop.wait(0.02)
+    finally:
+        node.close()
+        beat.stop()
+        bus.close()
+    return 0
+
+
+RUNNERS: dict[str, Callable[[argparse.Namespace, Stop], int]] = {
+    "emulator": run_emulator,
+    "px4": run_px4,
+    "winch": run_winch,
+    "relay": run_relay,
+    "platform": run_platform,
+    "controller": run_controller,
+}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hil.bench.nodes")
+    p.add_argument("role", choices=ROLES)
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--connect", required=True, help="the run's router endpoint")
+    p.add_argument("--lockstep", action="store_true")
+    p.add_argument("--controller", default=None)
+    p.add_argument("--ready-file", default=None)
+    p.add_argument("--faults", default=None, help="emulator faults as JSON")
+    p.add_argument("--mocap", default=None, help="emulator mocap options as JSON")
+    p.add_argument("--url", default=None, help="px4: MAVLink URL")
+    p.add_argument("--port", default=None, help="winch: serial device")
+    p.add_argument("--baud", type=int, default=57600)
+    p.add_argument("--dxl-id", type=int, default=1)
+    p.add_argument("--pin", default="17")
+    p.add_argument("--pin-factory", default="mock")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if isinstance(args.pin, str) and args.pin.isdigit():
+        args.pin = int(args.pin)
+    stop = Stop()
+    try:
+        return RUNNERS[args.role](args, stop)
+    except Exception as exc:
+        print(f"hil bench {args.role}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        if os.environ.get("HIL_DEBUG"):
+            raise
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,299 @@
+"""``hil bench``: fly a scenario over the bus with every part in its own OS process.
+
+The runner opens the run's Zenoh router on loopback (or joins ``--connect``), records the bus
+(:mod:`hil.bench.recorder`), starts the emulator, then the drivers and the controller
+(:mod:`hil.bench.nodes`), waits for the end of the flight and shuts everything down in the
+order that keeps the bench safe: controller first, then the drivers (each reaches its safe
+state), then the emulator, then the router. Ctrl-C does the same.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hil import __version__
+from hil.bench.profile import BenchProfile
+from hil.bus import Bus, BusConfig, ClockSource, Router, keys
+from hil.bus.config import free_tcp_port, loopback_endpoint
+from hil.scenario.loader import load_scenario, resolve_scenario_path
+
+DRIVER_ROLES = ("px4", "winch", "relay", "platform")
+
+
+class BenchError(RuntimeError):
+    """The bench could not run; the message names the process and what it printed."""
+
+
+@dataclass
+class BenchOptions:
+    lockstep: bool = True
+    controller: str | None = None
+    out: Path | None = None  # recording path (default: a file in the run directory)
+    faults: dict[str, Any] = field(default_factory=dict)  # hil.emulator.plant.EmulatorFaults
+    mocap: dict[str, Any] = field(default_factory=dict)  # hil.emulator.plant.MocapOptions
+    profile: BenchProfile = field(default_factory=BenchProfile)
+    kill_emulator_at_s: float | None = None  # fault test: SIGKILL the emulator mid-flight
+    timeout_s: float | None = None  # wall limit (default: 120 s + 4 x the duration)
+
+
+class Process:
+    """One child: ``python -m hil.bench.nodes ROLE ...`` with its output in the run directory."""
+
+    def __init__(self, role: str, argv: list[str], run_dir: Path) -> None:
+        self.role = role
+        self.log_path = run_dir / f"{role}.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in wait()
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.popen = subprocess.Popen(
+            [sys.executable, "-m", "hil.bench.nodes", role, *argv],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,  # Ctrl-C reaches the runner, which stops us in order
+            env=env,
+        )
+
+    @property
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def stop(self, timeout_s: float = 10.0) -> int | None:
+        """SIGINT, then SIGTERM, then SIGKILL; returns the exit code."""
+        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if not self.alive:
+                break
+            self.popen.send_signal(sig)
+            try:
+                self.popen.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        self._log.close()
+        return self.popen.poll()
+
+    def output_tail(self, lines: int = 5) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+
+def landing_summary(events: list[tuple[int, str, str, tuple[float, ...]]]) -> dict[str, Any]:
+    """released, landed_on_platform, touchdown_speed and offset from the run's events."""
+    released = any(kind == "release" for _, kind, _, _ in events)
+    touch = [(kind, values) for _, kind, _, values in events if kind.startswith("touchdown")]
+    out: dict[str, Any] = {
+        "released": released,
+        "landed_on_platform": bool(touch) and touch[0][0] == "touchdown_platform",
+        "touchdown_speed": None,
+        "offset": None,
+    }
+    if touch:
+        values = touch[0][1]
+        out["touchdown_speed"] = float(math.sqrt(sum(v * v for v in values[2:5])))
+        out["offset"] = [float(values[0]), float(values[1])]
+    return out
+
+
+def run_bench(
+    scenario_path: str | Path,
+    options: BenchOptions | None = None,
+    progress: Callable[[str], None] | None = None,
+    on_bus: Callable[[Bus], None] | None = None,
+) -> dict[str, Any]:
+    """Fly the scenario on the bench; returns the ``--json`` object of ``hil bench``."""
+    from analysis.metrics import flight_metrics
+    from hil.bench.recorder import BusRecorder
+    from hil.recording import read_flight
+
+    opts = options or BenchOptions()
+    say = progress or (lambda _msg: None)
+    scenario_path = resolve_scenario_path(scenario_path)
+    scenario = load_scenario(scenario_path)
+    controller = opts.controller or scenario.default_controller
+    if controller not in scenario.controllers:
+        raise BenchError(
+            f"controller {controller!r} not in scenario {scenario.name!r} "
+            f"(it has: {', '.join(scenario.controllers)})"
+        )
+    run_dir = Path(tempfile.mkdtemp(prefix=f"hil-bench-{scenario.name}-"))
+    log_path = (
+        Path(opts.out) if opts.out else Path("logs") / f"{scenario.name}_{controller}_bench.mcap"
+    )
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    timeout_s = opts.timeout_s or 120.0 + 4.0 * scenario.duration_s
+    profile = opts.profile
+    clock = ClockSource.LOCKSTEP if opts.lockstep else ClockSource.WALL
+
+    router: Router | None = None
+    if profile.connect:
+        endpoint = profile.connect
+    else:
+        endpoint = profile.listen or loopback_endpoint(free_tcp_port())
+        router = Router(listen=[endpoint]).open()
+    common = ["--scenario", str(scenario_path), "--connect", _client_endpoint(endpoint)]
+    if opts.lockstep:
+        common.append("--lockstep")
+    bus = Bus(
+        BusConfig(
+            mode="client", connect=(_client_endpoint(endpoint),), process="runner", clock=clock
+        )
+    ).open()
+    metadata = {
+        "scenario": scenario.name,
+        "scenario_path": scenario.source_path,
+        "scenario_sha256": scenario.sha256(),
+        "scenario_toml": scenario.source_text,
+        "paper_ref": scenario.paper_ref,
+        "controller": controller,
+        "seed": str(scenario.sim.seed),
+        "version": __version__,
+        "source": "hil bench " + ("lockstep" if opts.lockstep else "realtime"),
+        "plant_params": json.dumps(scenario.plant.to_dict()),
+        "p_d": json.dumps([float(v) for v in scenario.p_d]),
+    }
+    recorder = BusRecorder(bus, log_path, metadata)
+    if on_bus is not None:
+        on_bus(bus)  # e.g. the live viewer subscribes
+    procs: dict[str, Process] = {}
+    status = "complete"
+    reason = ""
+    summary: dict[str, Any] = {}
+    try:
+        ready_file = run_dir / "emulator.json"
+        emu_args = [*common, "--ready-file", str(ready_file)]
+        if opts.faults:
+            emu_args += ["--faults", json.dumps(opts.faults)]
+        if opts.mocap:
+            emu_args += ["--mocap", json.dumps(opts.mocap)]
+        if profile.emulated:
+            say("starting the emulator")
+            procs["emulator"] = Process("emulator", emu_args, run_dir)
+            endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
+        else:
+            endpoints = {}
+        px4_url = profile.px4_url or endpoints.get("px4_url", "")
+        winch_port = profile.winch_port or endpoints.get("winch_port", "")
+        driver_args = {
+            "px4": ["--url", px4_url],
+            "winch": [
+                "--port",
+                winch_port,
+                "--baud",
+                str(profile.winch_baud),
+                "--dxl-id",
+                str(profile.winch_id),
+            ],
+            "relay": ["--pin", str(profile.relay_pin), "--pin-factory", profile.relay_pin_factory],
+            "platform": [],
+        }
+        say("starting the drivers and the controller")
+        for role in DRIVER_ROLES:
+            procs[role] = Process(role, [*common, *driver_args[role]], run_dir)
+        procs["controller"] = Process("controller", [*common, "--controller", controller], run_dir)
+        started = time.monotonic()
+        killed = False
+        while True:
+            kinds = [kind for _, kind, _, _ in recorder.events]
+            if "emulator_summary" in kinds:
+                break
+            if "flight_start" in kinds and opts.kill_emulator_at_s is not None and not killed:
+                t_flight = _flight_time(bus, recorder)
+                if t_flight >= opts.kill_emulator_at_s:
+                    procs["emulator"].popen.kill()
+                    killed = True
+                    say(f"fault: emulator killed at t = {t_flight:.2f} s")
+            dead = [p for p in procs.values() if not p.alive]
+            if dead:
+                p = dead[0]
+                status = "failed"
+                reason = f"{p.role} exited with {p.popen.returncode}: {p.output_tail()}"
+                if killed and p.role == "emulator":
+                    reason = "the emulator was killed mid-flight"
+                    time.sleep(2.0)  # let the drivers see it and go safe
+                break
+            if time.monotonic() - started > timeout_s:
+                status, reason = "timeout", f"no end of flight within {timeout_s:.0f} s"
+                break
+            time.sleep(0.05)
+        for _, kind, detail, _ in recorder.events:
+            if kind == "emulator_summary":
+                summary = json.loads(detail)
+            if kind == "abort" and status == "complete":
+                status, reason = "aborted", detail
+        if summary and summary.get("status") not in (None, "complete") and status == "complete":
+            status, reason = str(summary["status"]), "see events"
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "Ctrl-C"
+    finally:
+        say("shutting down")
+        exit_codes = {}
+        for role in ("controller", *DRIVER_ROLES, "emulator"):
+            if role in procs:
+                exit_codes[role] = procs[role].stop()
+        counts = recorder.close()
+        bus.close()
+        if router is not None:
+            router.close()
+    result: dict[str, Any] = {
+        "status": status,
+        "reason": reason,
+        "log": str(log_path),
+        "scenario": scenario.name,
+        "controller": controller,
+        "mode": "lockstep" if opts.lockstep else "realtime",
+        "run_dir": str(run_dir),
+        "exit_codes": exit_codes,
+        "recorder": counts,
+        "late": summary.get("late", {}),
+        "events": [
+            {"t": (t - _start(recorder)) / 1e9, "kind": k, "detail": d}
+            for t, k, d, _ in recorder.events
+            if k not in ("emulator_summary",)
+        ],
+        "landing": landing_summary(recorder.events),
+        "metrics": {},
+    }
+    if log_path.exists() and recorder.writer is not None:
+        result["metrics"] = flight_metrics(read_flight(log_path).frame)
+    if not opts.lockstep and "timing" in summary:
+        result["timing"] = summary["timing"]
+    return result
+
+
+def _start(recorder: Any) -> int:
+    return recorder.writer.start_ns if recorder.writer is not None else 0
+
+
+def _flight_time(bus: Bus, recorder: Any) -> float:
+    received = bus.latest(keys.TRUTH_STATE)
+    if received is None or recorder.writer is None:
+        return 0.0
+    from hil.bus import msgs
+
+    return (msgs.stamp_ns(received.msg) - recorder.writer.start_ns) / 1e9
+
+
+def _client_endpoint(endpoint: str) -> str:
+    return endpoint.replace("0.0.0.0", "127.0.0.1")
+
+
+def _wait_ready(path: Path, proc: Process, timeout_s: float) -> dict[str, str]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and path.stat().st_size:
+            return dict(json.loads(path.read_text()))
+        if not proc.alive:
+            raise BenchError(f"emulator exited with {proc.popen.returncode}: {proc.output_tail()}")
+        time.sleep(0.05)
+    raise BenchError(f"emulator not ready within {timeout_s:.0f} s: {proc.output_tail()}")

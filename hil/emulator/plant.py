@@ -1,0 +1,563 @@
+"""The plant emulator: the model of :mod:`hil.model` in place of the vehicle, winch, magnet,
+platform and motion capture, hosting the device stand-ins (DESIGN.md §3, §6).
+
+Per 1 ms plant step: the PX4 stand-in (:mod:`hil.emulator.px4`) turns the setpoints it received
+over MAVLink into thrust and body torque; the emulated MX-64 (:mod:`hil.emulator.dynamixel`)
+turns its Goal Current into the cable force f_l against the plant's tension; the electromagnet
+(:mod:`hil.emulator.electromagnet`) holds or lets go by the relay line; the platform model
+(:mod:`hil.emulator.platform`) follows ``cmd_vel``; the plant integrates one RK4 step. Motion
+capture frames (quadrotor and platform 6-DOF, payload marker) go out at ``mocap.rate_hz`` with
+the configured latency, noise and dropout.
+
+Two clocks:
+
+* **lockstep**: the emulator owns bus time (``hil/clock``). At every controller tick it publishes
+  the frames and waits until each driver in ``acks`` has answered that frame (its state message
+  stamped with the frame's time, published after its command reached the device), then steps the
+  plant to the next tick. A driver that does not answer within ``ack_timeout_s`` (wall) is
+  recorded as late and the plant goes on with the device's last command, as it would in real
+  time. Deterministic up to the relay's asynchronous release.
+* **realtime**: 1 kHz on the wall clock; input is handled as it arrives (select on the UDP
+  socket and the pseudo-terminal between steps). The latency of each PX4 setpoint from the
+  publication of the frame it answers, and the steps that started later than one period after
+  their deadline, are measured.
+
+Before the flight (``preflight``) the plant is held still at the scenario's start state (as on a
+test stand) while the drivers configure and activate against the stand-ins in real time; the
+flight starts when every process in ``ready`` beats with state ``active``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import select
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from gpiozero.pins.mock import MockFactory
+
+from hil.bus import Bus, keys, msgs
+from hil.bus.codec import message_class
+from hil.emulator.dynamixel import EmulatedMX64, WinchParams
+from hil.emulator.electromagnet import Electromagnet, ElectromagnetParams
+from hil.emulator.platform import PlatformModel, PlatformParams
+from hil.emulator.px4 import Px4Standin, Px4StandinConfig, SetpointRecord
+from hil.model import dynamics as dyn
+from hil.model.disturbances import pack_gusts, pack_impulses
+from hil.model.state import IP_PAYLOAD, IQW, PAYLOAD_FREE, PAYLOAD_MODE
+from hil.scenario.loader import Scenario
+from hil.sim.simulator import start_state
+
+NS_PER_S = 1_000_000_000
+RELAY_PIN = 17
+WINCH_SUBSTEPS = 4
+LOCKSTEP_T0_NS = NS_PER_S  # bus time of flight t = 0 in lockstep runs
+
+
+@dataclass(frozen=True)
+class MocapOptions:
+    """The emulated Qualisys feed."""
+
+    rate_hz: float = 100.0  # a multiple of the controller rate, at most 300 Hz
+    latency_s: float = 0.0  # capture to publication (rounded to plant steps)
+    noise_std_m: float = 0.0  # white noise on every marker position
+    dropout: float = 0.0  # probability that a frame is lost
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.rate_hz <= 300.0:
+            raise ValueError(f"mocap rate_hz: must be in (0, 300], got {self.rate_hz}")
+        if not 0.0 <= self.latency_s <= 0.1:
+            raise ValueError(f"mocap latency_s: must be in [0, 0.1], got {self.latency_s}")
+        if not self.noise_std_m >= 0.0 or not 0.0 <= self.dropout < 1.0:
+            raise ValueError("mocap: noise_std_m must be >= 0 and dropout in [0, 1)")
+
+
+@dataclass(frozen=True)
+class EmulatorFaults:
+    """Faults injected at flight times (s); None: off."""
+
+    mocap_blackout: tuple[float, float] | None = None  # (start, duration): no frames
+    px4_link_cut_at: float | None = None  # every datagram towards the vehicle is lost from then
+    winch_overload_at: float | None = None  # the servo latches its overload error
+
+
+# Bench winch: the gear-train friction the emulator puts on the cable (choice; see the note in
+# hil/bench/README section of the project README). WinchParams' own defaults (0.03 N m Coulomb,
+# 0.01 N m s/rad viscous) are 2 N and 44 N s/m on the cable at r = 15 mm, far more than the
+# 0.168 kg payload's weight, which no flight of the paper shows.
+BENCH_WINCH = WinchParams(coulomb_friction=0.002, viscous_friction=0.0002)
+
+
+@dataclass
+class Timing:
+    """Real-time measurements of one run."""
+
+    latencies_s: list[float] = field(default_factory=list)  # frame publication -> setpoint in
+    steps: int = 0
+    misses: int = 0  # steps that started more than one period after their deadline
+
+    def summary(self) -> dict[str, float]:
+        lat = np.asarray(self.latencies_s) * 1e3
+        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: math.nan)
+        return {
+            "latency_p50_ms": pct(50),
+            "latency_p99_ms": pct(99),
+            "latency_max_ms": float(lat.max()) if lat.size else math.nan,
+            "samples": float(lat.size),
+            "steps": float(self.steps),
+            "deadline_miss_ratio": self.misses / self.steps if self.steps else math.nan,
+        }
+
+
+class PlantEmulator:
+    """The emulated plant and its devices on one bus session (see the module docstring)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        bus: Bus,
+        *,
+        lockstep: bool = True,
+        mocap: MocapOptions | None = None,
+        faults: EmulatorFaults | None = None,
+        winch: WinchParams = BENCH_WINCH,
+        acks: tuple[str, ...] = ("px4", "winch", "platform"),
+        ready: tuple[str, ...] = ("px4", "winch", "relay", "platform", "controller"),
+        ack_timeout_s: float = 2.0,
+        dxl_id: int = 1,
+    ) -> None:
+        self.scenario = scenario
+        self.bus = bus
+        self.lockstep = lockstep
+        self.mocap = mocap or MocapOptions()
+        self.faults = faults or EmulatorFaults()
+        self.acks = acks
+        self.ready = ready
+        self.ack_timeout_s = ack_timeout_s
+        sim = scenario.sim
+        self.h = 1.0 / sim.plant_hz
+        self.steps_per_tick = round(sim.plant_hz / sim.control_hz)
+        self.steps_per_frame = round(sim.plant_hz / self.mocap.rate_hz)
+        if self.steps_per_tick % self.steps_per_frame:
+            raise ValueError(
+                f"mocap rate {self.mocap.rate_hz} Hz must be a multiple of the controller rate "
+                f"{sim.control_hz} Hz"
+            )
+        self.latency_steps = round(self.mocap.latency_s / self.h)
+        self.n_steps = round(scenario.duration_s * sim.plant_hz)
+        self.rng = np.random.default_rng(self.mocap.seed)
+
+        self.x = start_state(scenario)
+        self.p = scenario.plant.to_array()
+        self.env = np.zeros(dyn.E_SIZE)
+        self.env[dyn.E_GROUND_Z] = scenario.ground_z
+        self.impulses = pack_impulses(scenario.impulses)
+        self.gusts = pack_gusts(scenario.gusts)
+        self.wind = np.asarray(scenario.wind, dtype=float)
+        self.cmd = np.zeros(5)
+        self.tension = scenario.plant.m * scenario.plant.g
+
+        self.px4 = Px4Standin(Px4StandinConfig(heartbeat_hz=2.0), scenario.plant)
+        self.px4.on_setpoint = self._on_setpoint
+        self.servo = EmulatedMX64(dxl_id=dxl_id, params=winch, l0=float(self.x[3]))
+        self._pins = MockFactory()
+        self._relay_line = self._pins.pin(RELAY_PIN)
+        self._relay_line.function = "output"
+        self._relay_line.state = False  # LOW: relay closed, payload held (the operator's hold)
+        self.magnet = Electromagnet(
+            ElectromagnetParams(pin=RELAY_PIN, undriven_level=None), pin_factory=self._pins
+        )
+        pf = scenario.platform
+        self.platform: PlatformModel | None = None
+        if pf.enabled:
+            self.env[dyn.E_PLAT_HALF] = 0.5 * pf.size[0]
+            self.env[dyn.E_PLAT_HALF + 1] = 0.5 * pf.size[1]
+            x0 = self.x[0:2] if pf.follow_trajectory else np.asarray(pf.position[0:2])
+            self.platform = PlatformModel(
+                PlatformParams(height=pf.height), x=float(x0[0]), y=float(x0[1])
+            )
+
+        self._captures: deque[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = deque()
+        self._plat_captures: deque[np.ndarray | None] = deque()
+        self._preflight_end = 0.0
+        self._idle_s = 0.0
+        self._frame_mono: dict[int, int] = {}  # stamp (ms) -> monotonic ns of publication
+        self.timing = Timing()
+        self.late: dict[str, int] = {}
+        self.frames_sent = 0
+        self.t0_ns = 0  # bus time of flight t = 0
+        self.step_index = 0
+        self.done = False
+        self.status = "preflight"
+        self._end_stop_seen = False
+        self._slack = False
+        self._faults_applied: set[str] = set()
+        bus.subscribe(keys.STATE_RELAY, self._on_relay)
+        for key in (keys.STATE_PX4, keys.STATE_WINCH, keys.STATE_PLATFORM, keys.CMD_PLATFORM_VEL):
+            bus.subscribe(key)
+        bus.subscribe(keys.HEARTBEAT_ALL)
+        bus.subscribe(keys.EVENTS, self._on_event)
+        self.aborted = False
+
+    def _on_event(self, received: object) -> None:
+        if received.msg.kind == "abort":  # type: ignore[attr-defined]
+            self.aborted = True  # nobody commands any more: stop waiting for answers
+
+    # --- endpoints the drivers need -------------------------------------------------------
+    def endpoints(self) -> dict[str, str]:
+        return {
+            "px4_url": f"udpout:127.0.0.1:{self.px4.port}",
+            "winch_port": self.servo.port_path,
+        }
+
+    def close(self) -> None:
+        self.px4.close()
+        self.servo.close()
+
+    # --- inputs ---------------------------------------------------------------------------
+    def _on_relay(self, received: object) -> None:
+        msg = received.msg  # type: ignore[attr-defined]
+        self._relay_line.state = not bool(msg.energized)  # active-low line: closed = LOW
+
+    def _on_setpoint(self, record: SetpointRecord) -> None:
+        if self.lockstep:
+            return
+        sent = self._frame_mono.pop(record.time_boot_ms, None)
+        if sent is not None:
+            self.timing.latencies_s.append((time.monotonic_ns() - sent) / NS_PER_S)
+
+    def poll_devices(self, timeout_s: float = 0.0) -> None:
+        """Handle what the drivers sent (MAVLink and Protocol 2.0), waiting up to timeout_s."""
+        if timeout_s > 0.0:
+            with contextlib.suppress(OSError, ValueError):
+                select.select([self.px4.fileno(), self.servo.fileno()], [], [], timeout_s)
+        self.px4.poll()
+        self.servo.poll()
+
+    def ready_processes(self) -> list[str]:
+        """The processes of ``ready`` that beat with state ``active``."""
+        beats = self.bus.latest_matching(keys.HEARTBEAT_ALL)
+        out = []
+        for key, received in beats.items():
+            if received.age_s() < 1.0 and received.msg.state == "active":
+                out.append(keys.process_of(key))
+        return [p for p in self.ready if p in out]
+
+    # --- time -----------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Flight time (s)."""
+        return self.step_index * self.h
+
+    def t_ns(self, step: int | None = None) -> int:
+        k = self.step_index if step is None else step
+        return self.t0_ns + round(k * self.h * NS_PER_S)
+
+    def _vehicle_time(self) -> float:
+        """The PX4 stand-in's clock: real time before the flight, then flight time after it."""
+        return self._preflight_end + self.t
+
+    # --- the flight -----------------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Load the compiled plant kernels now, not in the middle of the first step."""
+        x = self.x.copy()
+        dyn.advance(
+            x, self.cmd, self.p, self.env, self.h, 1, 0.0, self.impulses, self.gusts, self.wind
+        )
+
+    def preflight(self, timeout_s: float = 60.0) -> None:
+        """Hold the plant while the drivers come up; return when every ``ready`` one is active."""
+        self.warm_up()
+        start = time.monotonic()
+        next_frame = start
+        while True:
+            now = time.monotonic()
+            self.px4.step(now - start, self.x)
+            self.servo.set_cable_state(float(self.x[3]), 0.0)
+            self.servo.poll()
+            if now >= next_frame:
+                self._publish_bodies(
+                    self.bus.now_ns(), self.x[0:3], self.x[IP_PAYLOAD : IP_PAYLOAD + 3]
+                )
+                next_frame = now + 0.02
+            if set(self.ready_processes()) == set(self.ready):
+                break
+            if now - start > timeout_s:
+                missing = sorted(set(self.ready) - set(self.ready_processes()))
+                beats = {
+                    keys.process_of(k): f"{r.msg.state} {r.age_s():.1f} s ago"
+                    for k, r in self.bus.latest_matching(keys.HEARTBEAT_ALL).items()
+                }
+                raise TimeoutError(
+                    f"emulator: not active after {timeout_s:.0f} s: {missing} (heartbeats: {beats})"
+                )
+            self.poll_devices(0.002)
+        self._preflight_end = time.monotonic() - start
+        if self.lockstep:  # preflight traffic is stamped 0; the flight starts at LOCKSTEP_T0_NS
+            self.t0_ns = LOCKSTEP_T0_NS  # the first frame's hil/clock message moves bus time there
+        else:
+            self.t0_ns = self.bus.now_ns()
+        self.status = "flying"
+        self.event("flight_start", f"{'lockstep' if self.lockstep else 'realtime'} flight starts")
+
+    def run(self) -> None:
+        """Fly the scenario's duration (after :meth:`preflight`)."""
+        if self.lockstep:
+            self._run_lockstep()
+        else:
+            self._run_realtime()
+        if not self.done:
+            self.done = True
+            self.status = "complete"
+            self.event("flight_end", f"ran {self.t:g} s")
+
+    def _run_lockstep(self) -> None:
+        while self.step_index < self.n_steps and not self.done:
+            k = self.step_index
+            if k % self.steps_per_frame == 0:
+                since_ns = time.monotonic_ns()  # answers older than the frame do not count
+                self._frame()
+                self.bus.advance_clock(self.t_ns())  # after the frame: the controller's tick
+                if k % self.steps_per_tick == 0 and not self.aborted:
+                    self._wait_acks(self.t_ns(), since_ns)
+            self._physics_step()
+
+    def _run_realtime(self) -> None:
+        period_ns = round(self.h * NS_PER_S)
+        start = time.monotonic_ns()
+        while self.step_index < self.n_steps and not self.done:
+            k = self.step_index
+            due = start + k * period_ns
+            now = time.monotonic_ns()
+            while now < due:
+                self.poll_devices((due - now) / NS_PER_S)
+                now = time.monotonic_ns()
+            self.timing.steps += 1
+            if now - due > period_ns:
+                self.timing.misses += 1
+            if k % self.steps_per_frame == 0:
+                self._frame()
+            self.poll_devices()
+            self._physics_step()
+
+    def _wait_acks(self, t_ns: int, since_ns: int) -> None:
+        deadline = time.monotonic() + self.ack_timeout_s
+        keys_of = {
+            "px4": keys.STATE_PX4,
+            "winch": keys.STATE_WINCH,
+            "platform": keys.STATE_PLATFORM,
+        }
+        pending = [a for a in self.acks if a in keys_of]
+        while pending:
+            self.poll_devices(0.0005)
+            pending = [a for a in pending if not self._answered(keys_of[a], t_ns, since_ns)]
+            if pending and time.monotonic() > deadline:
+                for a in pending:
+                    self.late[a] = self.late.get(a, 0) + 1
+                    if self.late[a] == 1:
+                        last = self.bus.latest(keys_of[a])
+                        seen = "nothing"
+                        if last is not None:
+                            stamp_s = msgs.stamp_ns(last.msg) / 1e9
+                            seen = f"stamp {stamp_s:.3f} s, {last.age_s():.2f} s ago"
+                        self.event(
+                            "driver_late",
+                            f"{a} did not answer the frame at {self.t:.3f} s (last: {seen})",
+                        )
+                break
+        self.poll_devices()
+
+    def _answered(self, key: str, t_ns: int, since_ns: int) -> bool:
+        received = self.bus.latest(key)
+        return (
+            received is not None
+            and received.mono_ns >= since_ns
+            and msgs.stamp_ns(received.msg) >= t_ns
+        )
+
+    def _physics_step(self) -> None:
+        t = self.t
+        self._apply_faults(t)
+        f, tau = self.px4.step(self._vehicle_time(), self.x)
+        self.cmd[0] = f
+        self.cmd[1:4] = tau
+        if self.platform is not None:
+            cmd = self._platform_command()
+            self.platform.step(self.h, cmd)
+            self.env[dyn.E_PLAT : dyn.E_PLAT + 3] = self.platform.position
+            self.env[dyn.E_PLAT_V : dyn.E_PLAT_V + 2] = self.platform.world_velocity
+        t_ns = self.t_ns()
+        if self.x[PAYLOAD_MODE] == 0.0 and not self.magnet.update(t_ns):
+            self.x[PAYLOAD_MODE] = PAYLOAD_FREE
+            p_pay = tuple(self.x[IP_PAYLOAD : IP_PAYLOAD + 3])
+            self.event("release", "the electromagnet let go", p_pay)
+        # The servo's position hold is stiff (~65 kN/m on the cable): its force is coupled to the
+        # plant every WINCH_SUBSTEPS-th of a step, which keeps that coupling stable.
+        hs = self.h / WINCH_SUBSTEPS
+        flags = 0
+        td = np.zeros(5)
+        for i in range(WINCH_SUBSTEPS):
+            self.servo.set_cable_state(float(self.x[3]), float(self.x[9]))
+            self.cmd[4] = self.servo.step(hs, max(0.0, self.tension)).f_l
+            step_flags, self.tension, step_td = dyn.advance(
+                self.x,
+                self.cmd,
+                self.p,
+                self.env,
+                hs,
+                1,
+                t + i * hs,
+                self.impulses,
+                self.gusts,
+                self.wind,
+            )
+            if step_flags & (dyn.FLAG_TOUCHDOWN_PLATFORM | dyn.FLAG_TOUCHDOWN_GROUND):
+                td = np.array(step_td)
+            flags |= int(step_flags)
+        self.step_index += 1
+        self._flag_events(int(flags), td)
+
+    def _platform_command(self) -> tuple[float, float, float] | None:
+        assert self.platform is not None
+        received = self.bus.latest(keys.CMD_PLATFORM_VEL)
+        if received is None or received.age_s() > self.platform.params.cmd_timeout_s:
+            return None
+        return msgs.planar_of(received.msg)
+
+    def _flag_events(self, flags: int, td: np.ndarray) -> None:
+        if flags & (dyn.FLAG_TOUCHDOWN_PLATFORM | dyn.FLAG_TOUCHDOWN_GROUND):
+            kind = (
+                "touchdown_platform" if flags & dyn.FLAG_TOUCHDOWN_PLATFORM else "touchdown_ground"
+            )
+            speed = float(np.linalg.norm(td[2:5]))
+            self.event(
+                kind, f"offset ({td[0]:+.3f}, {td[1]:+.3f}) m, speed {speed:.2f} m/s", tuple(td)
+            )
+        if flags & dyn.FLAG_END_STOP and not self._end_stop_seen:
+            self._end_stop_seen = True
+            self.event("end_stop", f"spool end stop at l = {self.x[3]:.3f} m", (self.x[3],))
+        slack = bool(flags & dyn.FLAG_SLACK)
+        if slack and not self._slack:
+            self.event("cable_slack", f"tension {self.tension:.3f} N", (self.tension,))
+        self._slack = slack
+        if flags & dyn.FLAG_NONFINITE:
+            self.done = True
+            self.status = "diverged"
+            self.event("stop", "diverged: the plant state became non-finite")
+        elif flags & dyn.FLAG_QUAD_GROUND:
+            self.done = True
+            self.status = "ground_contact"
+            self.event("stop", "ground_contact: the quadrotor reached the ground")
+
+    def _apply_faults(self, t: float) -> None:
+        f = self.faults
+        if (
+            f.px4_link_cut_at is not None
+            and t >= f.px4_link_cut_at
+            and "px4" not in self._faults_applied
+        ):
+            self._faults_applied.add("px4")
+            self.px4.faults.drop_input = True
+            self.event("fault", "injected: the link towards the vehicle is cut")
+        if (
+            f.winch_overload_at is not None
+            and t >= f.winch_overload_at
+            and "winch" not in self._faults_applied
+        ):
+            self._faults_applied.add("winch")
+            with self.servo.lock:
+                self.servo.faults.overload = True
+            self.event("fault", "injected: the winch servo reports overload")
+
+    # --- output ---------------------------------------------------------------------------
+    def _frame(self) -> bool:
+        """Capture the markers now, publish the frame due now; False if none went out."""
+        quad = self.x[0:3].copy()
+        pay = self.x[IP_PAYLOAD : IP_PAYLOAD + 3].copy()
+        if self.mocap.noise_std_m:
+            quad += self.rng.normal(0.0, self.mocap.noise_std_m, 3)
+            pay += self.rng.normal(0.0, self.mocap.noise_std_m, 3)
+        plat = self.platform.position.copy() if self.platform is not None else None
+        yaw = self.platform.yaw if self.platform is not None else 0.0
+        self._captures.append((quad, pay, self.x[IQW : IQW + 4].copy(), yaw))
+        self._plat_captures.append(plat)
+        delay = self.latency_steps // self.steps_per_frame
+        if len(self._captures) <= delay:
+            return False
+        frame = self._captures.popleft()
+        plat_frame = self._plat_captures.popleft()
+        t_ns = self.t_ns()
+        self._publish_truth(t_ns)
+        blackout = self.faults.mocap_blackout
+        if blackout is not None and blackout[0] <= self.t < blackout[0] + blackout[1]:
+            if "blackout" not in self._faults_applied:
+                self._faults_applied.add("blackout")
+                self.event("fault", f"injected: motion capture stops for {blackout[1]:g} s")
+            return False
+        if self.mocap.dropout and self.rng.random() < self.mocap.dropout:
+            return False
+        quad, pay, q_wxyz, yaw = frame
+        self._frame_mono[int(t_ns // 1_000_000) & 0xFFFFFFFF] = time.monotonic_ns()
+        if len(self._frame_mono) > 1000:
+            self._frame_mono.pop(next(iter(self._frame_mono)))
+        self._publish_bodies(t_ns, quad, pay, q_wxyz, plat_frame, yaw)
+        self.frames_sent += 1
+        return True
+
+    def _publish_bodies(
+        self,
+        t_ns: int,
+        quad: np.ndarray,
+        pay: np.ndarray,
+        q_wxyz: np.ndarray | None = None,
+        plat: np.ndarray | None = None,
+        yaw: float = 0.0,
+    ) -> None:
+        q = self.x[IQW : IQW + 4] if q_wxyz is None else q_wxyz
+        if plat is None and self.platform is not None:
+            plat = self.platform.position
+        self.bus.publish(keys.MOCAP_QUADROTOR, msgs.pose_stamped(t_ns, quad, q))
+        self.bus.publish(keys.MOCAP_PAYLOAD, msgs.pose_stamped(t_ns, pay))
+        if plat is not None:
+            self.bus.publish(
+                keys.MOCAP_PLATFORM, msgs.pose_stamped(t_ns, plat, msgs.q_wxyz_of_yaw(yaw))
+            )
+
+    def _publish_truth(self, t_ns: int) -> None:
+        row = np.empty(27)
+        row[0:26] = self.x[0:26]
+        row[26] = self.tension if self.x[PAYLOAD_MODE] == 0.0 else math.nan
+        if self.x[PAYLOAD_MODE] != 0.0:
+            row[3:6] = math.nan  # no cable geometry once released
+            row[9:12] = math.nan
+        self.bus.publish(keys.TRUTH_STATE, msgs.fixed(keys.PLANT_STATE, t_ns, row))
+        if self.platform is not None:
+            v = self.platform.world_velocity
+            pos = self.platform.position
+            values = (pos[0], pos[1], pos[2], v[0], v[1])
+            self.bus.publish(keys.TRUTH_PLATFORM, msgs.fixed(keys.PLATFORM_STATE, t_ns, values))
+
+    def event(self, kind: str, detail: str = "", values: tuple[float, ...] = ()) -> None:
+        """Publish an Event at the present bus time."""
+        cls = message_class(keys.EVENT)
+        t_ns = self.t_ns() if self.status != "preflight" else self.bus.now_ns()
+        msg = cls(
+            stamp=msgs.time_msg(t_ns),
+            kind=kind,
+            detail=detail,
+            values=np.asarray(values, dtype=np.float64),
+        )
+        self.bus.publish(keys.EVENTS, msg)
+
+    def idle(self, seconds: float) -> None:
+        """Serve the devices in real time with the plant held (after the flight, for shutdown)."""
+        start = time.monotonic()
+        t_vehicle = self._vehicle_time() + self._idle_s
+        while (elapsed := time.monotonic() - start) < seconds:
+            self.px4.step(t_vehicle + elapsed, self.x)
+            self.poll_devices(0.002)
+        self._idle_s += elapsed
