@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from hil.bus import keys as bus_keys
 from hil.recording import cdr
 from hil.recording.messages import (
     ALL_TOPICS,
@@ -69,11 +70,20 @@ def test_msg_files_match_schema_columns() -> None:
         "MocapMeasurement": MEASUREMENT_COLUMNS,
         "PlatformState": PLATFORM_COLUMNS,
     }
-    assert set(msg_names()) == {*expected, EVENT_MSG}
+    # The one msg directory also holds the bus-only types (commands, driver states,
+    # heartbeats); those are carried by bus keys and never written as recording topics.
+    bus_only = {"Heartbeat", "Px4Status", "RelayState", "ReleaseArm"}
+    assert set(msg_names()) == {*expected, EVENT_MSG, *bus_only}
     for name, columns in expected.items():
         fields = msg_fields(schema_text(name))
         assert fields[0] == ("builtin_interfaces/Time", "stamp")
         assert fields[1:] == [("float64", c) for c in columns]
+    recorded = {layout.type_name for layout in FIXED_TOPICS.values()} | {ros_type(EVENT_MSG)}
+    assert recorded == {ros_type(n) for n in (*expected, EVENT_MSG)}
+    carried = {*bus_keys.TYPES.values(), bus_keys.HEARTBEAT_TYPE}
+    for name in bus_only:
+        assert ros_type(name) in carried and ros_type(name) not in recorded, name
+        assert msg_fields(schema_text(name))[0] == ("builtin_interfaces/Time", "stamp"), name
     assert len(ALL_TOPICS) == 7
 
 

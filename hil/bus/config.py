@@ -1,0 +1,167 @@
+"""Bus configuration: Zenoh mode, endpoints, timing, clock source; and the ``--connect`` /
+``--listen`` command-line options that take the bench across machines.
+
+Default bench topology: the run opens its own router on loopback (:mod:`hil.bus.router`) and
+every bench process is a Zenoh **client** of it (clients never talk peer to peer, so the router
+sees, and an access-control list could police, all traffic). Multicast scouting is off: nothing
+leaves the machine unless an endpoint says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import socket
+from dataclasses import dataclass, replace
+
+import zenoh
+
+from hil.bus.clock import ClockSource
+
+MODES = ("client", "peer", "router")
+LOOPBACK = "127.0.0.1"
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9a-fA-F:.]+\]|[^:/\[\]]+):(\d{1,5})$")
+
+
+def loopback_endpoint(port: int, host: str = LOOPBACK) -> str:
+    """``tcp/127.0.0.1:<port>``."""
+    return f"tcp/{host}:{int(port)}"
+
+
+def check_endpoint(endpoint: str) -> str:
+    """The endpoint if it reads ``<proto>/<host>:<port>``; ValueError with an example otherwise."""
+    m = _ENDPOINT.match(endpoint)
+    if m is None or not 0 <= int(m.group(3)) <= 65535:
+        raise ValueError(
+            f"bus endpoint {endpoint!r}: expected <proto>/<host>:<port>, "
+            "e.g. tcp/127.0.0.1:7447 or tcp/192.168.1.10:7447"
+        )
+    return endpoint
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How one process joins the bus."""
+
+    mode: str = "client"
+    connect: tuple[str, ...] = ()  # routers (or peers) to connect to
+    listen: tuple[str, ...] = ()  # where this process accepts connections (router, peer)
+    process: str = "bench"  # name used for heartbeats and in messages
+    clock: ClockSource = ClockSource.WALL
+    clock_master: bool = False  # lockstep only: this process owns and publishes bus time
+    connect_timeout_s: float = 2.0  # client: wait this long for the router at open
+    lease_s: float = 2.0  # a silent link is declared dead after this (keep-alive lease / 4)
+    multicast_scouting: bool = False
+    # Sending: every put is its own batch (``express``, lowest latency). A transmit queue then
+    # holds ``tx_queue_batches`` samples per link, and a full queue (a receiver whose Python
+    # callbacks are held up, e.g. waiting for the GIL) drops a sample only after
+    # ``wait_before_drop_s``. Zenoh's defaults (2 batches, 1 ms) lose samples of a short burst
+    # as soon as a receiving process is busy for a few milliseconds.
+    express: bool = True
+    tx_queue_batches: int = 16
+    wait_before_drop_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(
+                f"BusConfig.mode: must be one of {', '.join(MODES)}, got {self.mode!r}"
+            )
+        for name in ("connect", "listen"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                raise TypeError(f"BusConfig.{name}: a tuple of endpoints, got the string {value!r}")
+            for endpoint in value:
+                check_endpoint(endpoint)
+        if self.mode == "client" and not self.connect:
+            raise ValueError(
+                "BusConfig: a client needs a connect endpoint (the run's router), "
+                "e.g. connect=('tcp/127.0.0.1:7447',)"
+            )
+        if self.mode == "router" and not self.listen:
+            raise ValueError("BusConfig: a router needs a listen endpoint")
+        if not isinstance(self.clock, ClockSource):
+            raise TypeError(f"BusConfig.clock: a ClockSource, got {self.clock!r}")
+        if self.clock_master and self.clock is not ClockSource.LOCKSTEP:
+            raise ValueError("BusConfig.clock_master: only with clock=ClockSource.LOCKSTEP")
+        if not 1 <= self.tx_queue_batches <= 1024:
+            raise ValueError(f"BusConfig.tx_queue_batches: 1 to 1024, got {self.tx_queue_batches}")
+        if not 0.0 <= self.wait_before_drop_s <= 1.0:
+            raise ValueError(
+                f"BusConfig.wait_before_drop_s: 0 to 1 s, got {self.wait_before_drop_s}"
+            )
+        for name in ("connect_timeout_s", "lease_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"BusConfig.{name}: must be > 0, got {getattr(self, name)}")
+
+    def zenoh_config(self) -> zenoh.Config:
+        """The Zenoh 1.x configuration of this process."""
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.mode == "client":
+            cfg.insert_json5("connect/timeout_ms", str(int(self.connect_timeout_s * 1000)))
+        cfg.insert_json5("transport/link/tx/lease", str(int(self.lease_s * 1000)))
+        queue = "transport/link/tx/queue"
+        cfg.insert_json5(f"{queue}/size/data", str(self.tx_queue_batches))
+        cfg.insert_json5(
+            f"{queue}/congestion_control/drop/wait_before_drop",
+            str(round(self.wait_before_drop_s * 1e6)),  # microseconds
+        )
+        return cfg
+
+    def client_of(self, endpoint: str, process: str | None = None) -> BusConfig:
+        """A client configuration connecting to ``endpoint``, same clock and timing."""
+        return replace(
+            self,
+            mode="client",
+            connect=(check_endpoint(endpoint),),
+            listen=(),
+            process=process or self.process,
+            clock_master=False,
+        )
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--connect`` / ``--listen`` (repeatable) and ``--clock`` options."""
+    group = parser.add_argument_group("bus")
+    group.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="join an existing bus router (e.g. tcp/192.168.1.10:7447) instead of starting one",
+    )
+    group.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="where the run's own router listens (default: tcp/127.0.0.1:<free port>); "
+        "e.g. tcp/0.0.0.0:7447 to let other machines join",
+    )
+    group.add_argument(
+        "--clock", choices=[c.value for c in ClockSource], default=ClockSource.WALL.value
+    )
+
+
+def bus_config_from_args(args: argparse.Namespace, process: str) -> BusConfig:
+    """What the options describe: a client of ``--connect``, else the run's own router.
+
+    The router listens on ``--listen`` or, by default, on a free loopback port chosen now;
+    :func:`hil.bus.router.run_router` opens it and hands out the client configuration.
+    """
+    clock = ClockSource(args.clock)
+    if args.connect:
+        return BusConfig(mode="client", connect=tuple(args.connect), process=process, clock=clock)
+    listen = tuple(args.listen) or (loopback_endpoint(free_tcp_port()),)
+    return BusConfig(mode="router", listen=listen, process=process, clock=clock)
+
+
+def free_tcp_port(host: str = LOOPBACK) -> int:
+    """A TCP port free on ``host`` right now (bind to port 0 and read it back)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])
