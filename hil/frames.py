@@ -39,6 +39,8 @@ def ned_from_world(v_world: np.ndarray) -> np.ndarray:
 def frd_from_flu(v_flu: np.ndarray) -> np.ndarray:
     """Body vectors (..., 3) from FLU to FRD: (x, -y, -z). Its own inverse."""
     v = np.asarray(v_flu, dtype=float)
+    if v.shape == (3,):  # the 1 kHz loops' case, without np.stack's overhead
+        return np.array([v[0], -v[1], -v[2]])
     return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
 
 
@@ -64,6 +66,18 @@ def quat_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
 
 def rotation_from_quat(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of quaternions (..., 4), scalar first."""
+    q = np.asarray(q_wxyz, dtype=float)
+    if q.shape == (4,):  # one quaternion: the closed form, ~10x faster than Rotation
+        n2 = float(q @ q)
+        if n2 > 0.0:
+            w, x, y, z = q / np.sqrt(n2)
+            return np.array(
+                [
+                    [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+                ]
+            )
     return np.asarray(
         Rotation.from_quat(np.asarray(q_wxyz, dtype=float), scalar_first=True).as_matrix()
     )

@@ -83,6 +83,10 @@ class BenchController:
         p = scenario.plant
         self._hover = np.array([(p.M + p.m) * p.g, 0.0, 0.0, 0.0, -p.m * p.g, 0.0, 0.0, 0.0])
         self.ticks = 0
+        self.frames_used = 0
+        self._last_ref = np.zeros(12)
+        self._pending_release: tuple[float, np.ndarray, np.ndarray, Any] | None = None
+        self.tick_cost_ns: list[int] = []  # wall time from frame to commands out
         self._warm_up()
         self.flying = False  # set by the emulator's flight_start event
 
@@ -97,7 +101,6 @@ class BenchController:
     def start(self) -> None:
         bus = self.bus
         bus.subscribe(keys.STATE_RELAY)
-        bus.subscribe(keys.STATE_PX4)
         bus.subscribe(keys.EVENTS, self._on_event)
         for key in (keys.MOCAP_QUADROTOR, keys.MOCAP_PAYLOAD, keys.MOCAP_PLATFORM):
             bus.subscribe(key, self._on_body)
@@ -127,7 +130,10 @@ class BenchController:
             frame[name] = msgs.pose_of(received.msg)
             if len(self._frames) > 50:
                 self._frames.pop(min(self._frames))
-        if not self.lockstep and name == "payload" and "quadrotor" in frame:
+            complete = "quadrotor" in frame and "payload" in frame and name != "platform"
+        # real time: the tick runs on whichever marker of the pair arrives second (the two keys
+        # are delivered by separate Zenoh callbacks, in either order)
+        if not self.lockstep and complete:
             self.tick(t_ns)
 
     def _on_clock(self, received: Received) -> None:
@@ -147,13 +153,23 @@ class BenchController:
         if t < 0.0:
             return
         self.ticks += 1
+        started = time.perf_counter_ns()
         if frame is not None and "quadrotor" in frame and "payload" in frame:
+            self.frames_used += 1
             out = self._control(t, frame)
         else:
             out = self._without_frame(t)
         if out is None:
             return
         self._publish(t_ns, t, out)
+        self.tick_cost_ns.append(time.perf_counter_ns() - started)
+        if self._pending_release is not None:
+            t_f, y, p_pay, platform = self._pending_release
+            self._pending_release = None
+            if platform is None:  # real time: the platform body of this frame may come later
+                latest = self.bus.latest(keys.MOCAP_PLATFORM)
+                platform = msgs.pose_of(latest.msg) if latest is not None else None
+            self._release_logic(t_f, y, p_pay, platform)
 
     def _control(self, t: float, frame: dict[str, Any]) -> np.ndarray | None:
         p_quad, q_wxyz = frame["quadrotor"]
@@ -175,6 +191,7 @@ class BenchController:
         assert self.estimator.q is not None
         y = np.concatenate([self.estimator.q, self.estimator.qd, q_wxyz, omega])
         ref = self._reference(t)
+        self._last_ref = ref
         if not self.released:
             swing = max(abs(y[4]), abs(y[5]))
             if swing > SWING_LIMIT_RAD:
@@ -184,10 +201,12 @@ class BenchController:
         if np.max(err) > min(GEOFENCE_M, DIVERGENCE_ERROR_M):
             self.abort(f"geofence: tracking error {np.max(err):.2f} m")
             return None
-        self._release_logic(t, y, p_pay, frame.get("platform"))
-        return np.asarray(self.ctrl.update(y, ref), dtype=float)
+        out = np.asarray(self.ctrl.update(y, ref), dtype=float)
+        self._pending_release = (t, y, p_pay, frame.get("platform"))  # after the commands
+        return out
 
     def _without_frame(self, t: float) -> np.ndarray | None:
+        self._last_ref = self._reference(t)
         gap = t if self._last_frame_t is None else t - self._last_frame_t
         if gap < MOCAP_HOLD_S:
             return self._out.copy()  # a dropped frame: hold the last command
@@ -246,7 +265,7 @@ class BenchController:
         bus = self.bus
         bus.publish(keys.CMD_PX4, msgs.fixed(keys.CONTROL_INPUT, t_ns, out[0:8]))
         bus.publish(keys.CMD_WINCH, msgs.joint_state(t_ns, ["winch"], effort=[float(out[4])]))
-        bus.publish(keys.CTRL_REFERENCE, msgs.fixed(keys.REFERENCE, t_ns, self._reference(t)))
+        bus.publish(keys.CTRL_REFERENCE, msgs.fixed(keys.REFERENCE, t_ns, self._last_ref))
         bus.publish(
             keys.CTRL_ESTIMATES, msgs.fixed(keys.ADAPTIVE_ESTIMATES, t_ns, self.ctrl.state[0:8])
         )

@@ -43,7 +43,7 @@ NS_PER_S = 1_000_000_000
 COMMAND_TIMEOUT_S = 0.5
 MOCAP_HOLD_S = 0.1
 MOCAP_ABORT_S = 1.0
-ROLES = ("emulator", "px4", "winch", "relay", "platform", "controller")
+ROLES = ("router", "emulator", "px4", "winch", "relay", "platform", "controller")
 
 
 class Stop:
@@ -109,7 +109,12 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
     try:
         Path(args.ready_file).write_text(json.dumps(emu.endpoints()))
         emu.preflight(timeout_s=float(os.environ.get("HIL_BENCH_PREFLIGHT_S", "60")))
-        emu.run()
+        if os.environ.get("HIL_PROFILE"):
+            import cProfile
+
+            cProfile.runctx("emu.run()", globals(), locals(), os.environ["HIL_PROFILE"])
+        else:
+            emu.run()
         summary = {"status": emu.status, "late": emu.late, "frames": emu.frames_sent}
         if not args.lockstep:
             summary["timing"] = emu.timing.summary()
@@ -139,6 +144,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
     beat = HeartbeatPublisher(bus, "px4", state=lambda: driver.state.value).start()
     status_cls = message_class(keys.PX4_STATUS)
     reported: set[str] = set()
+    commands = [0]
 
     def publish_status(t_ns: int) -> None:
         v = driver.vehicle
@@ -163,6 +169,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
     def on_command(received: Received) -> None:
         values = msgs.fixed_values(received.msg)
         t_ns = msgs.stamp_ns(received.msg)
+        commands[0] += 1
         if driver.state is DriverState.ACTIVE:
             driver.write(float(values[0]), values[1:4], stamp_ms=t_ns // 1_000_000, send_now=True)
         publish_status(t_ns)
@@ -190,6 +197,10 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
             publish_status(bus.now_ns())
             stop.wait(0.1)
     finally:
+        log(
+            "px4",
+            f"commands received {commands[0]}, setpoints sent {driver.vehicle.setpoints_sent}",
+        )
         driver.close()
         publish_status(bus.now_ns())
         beat.stop()
@@ -206,7 +217,13 @@ def run_winch(args: argparse.Namespace, stop: Stop) -> int:
     l0 = float(start_state(scenario)[3])
     bus = open_bus(args, "winch")
     winch = DynamixelWinch(
-        WinchConfig(port=args.port, baud=args.baud, dxl_id=args.dxl_id, l_zero=l0)
+        WinchConfig(
+            port=args.port,
+            baud=args.baud,
+            dxl_id=args.dxl_id,
+            l_zero=l0,
+            latency_timer_ms=args.latency_timer_ms,
+        )
     )
     beat = HeartbeatPublisher(bus, "winch", state=lambda: winch.state.value).start()
     inbox: queue.Queue[Received] = queue.Queue()
@@ -338,13 +355,31 @@ def run_controller(args: argparse.Namespace, stop: Stop) -> int:
             node.watch()
             stop.wait(0.02)
     finally:
+        cost = np.asarray(node.tick_cost_ns) / 1e3
+        if cost.size:
+            log(
+                "controller",
+                f"ticks {node.ticks}, frames used {node.frames_used}, tick cost "
+                f"p50 {np.percentile(cost, 50):.0f} us, p99 {np.percentile(cost, 99):.0f} us",
+            )
         node.close()
         beat.stop()
         bus.close()
     return 0
 
 
+def run_router(args: argparse.Namespace, stop: Stop) -> int:
+    from hil.bus import Router
+
+    with Router(listen=[args.listen]) as router:
+        Path(args.ready_file).write_text(json.dumps({"endpoint": router.endpoint}))
+        while not stop:
+            stop.wait(0.1)
+    return 0
+
+
 RUNNERS: dict[str, Callable[[argparse.Namespace, Stop], int]] = {
+    "router": run_router,
     "emulator": run_emulator,
     "px4": run_px4,
     "winch": run_winch,
@@ -357,9 +392,15 @@ RUNNERS: dict[str, Callable[[argparse.Namespace, Stop], int]] = {
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hil.bench.nodes")
     p.add_argument("role", choices=ROLES)
-    p.add_argument("--scenario", required=True)
-    p.add_argument("--connect", required=True, help="the run's router endpoint")
+    p.add_argument("--scenario", default=None)
+    p.add_argument("--connect", default=None, help="the run's router endpoint")
+    p.add_argument("--listen", default=None, help="router: where it listens")
     p.add_argument("--lockstep", action="store_true")
+    p.add_argument(
+        "--realtime-priority",
+        action="store_true",
+        help="real time only: SCHED_FIFO for the processes on the latency path",
+    )
     p.add_argument("--controller", default=None)
     p.add_argument("--ready-file", default=None)
     p.add_argument("--faults", default=None, help="emulator faults as JSON")
@@ -368,16 +409,51 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--port", default=None, help="winch: serial device")
     p.add_argument("--baud", type=int, default=57600)
     p.add_argument("--dxl-id", type=int, default=1)
+    p.add_argument(
+        "--latency-timer-ms",
+        type=float,
+        default=16.0,
+        help="winch: the USB adapter's latency timer (sets the SDK's packet timeout)",
+    )
     p.add_argument("--pin", default="17")
     p.add_argument("--pin-factory", default="mock")
     return p
 
 
+# Real-time priorities (SCHED_FIFO) of the processes on the latency path in real-time runs, as a
+# HIL bench on a PREEMPT_RT kernel would run them; every one of them sleeps between its cycles.
+RT_PRIORITY = {
+    "router": 50,
+    "emulator": 50,
+    "controller": 45,
+    "px4": 45,
+    "winch": 40,
+    "platform": 40,
+}
+
+
+def set_realtime_priority(role: str) -> str:
+    """SCHED_FIFO for ``role`` if the OS lets us; returns what the process runs with."""
+    prio = RT_PRIORITY.get(role)
+    if prio is None or not hasattr(os, "sched_setscheduler"):
+        return "SCHED_OTHER"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except OSError as exc:
+        return f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})"
+    return f"SCHED_FIFO {prio}"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    # Python's default GIL switch interval (5 ms) lets a Zenoh callback thread hold up the 1 kHz
+    # loop by milliseconds; 0.1 ms keeps the hand-over below the loop's period.
+    sys.setswitchinterval(1e-4)
     if isinstance(args.pin, str) and args.pin.isdigit():
         args.pin = int(args.pin)
     stop = Stop()
+    if args.realtime_priority and not args.lockstep:
+        log(args.role, f"scheduler: {set_realtime_priority(args.role)}")
     try:
         return RUNNERS[args.role](args, stop)
     except Exception as exc:

@@ -36,7 +36,7 @@ _KEYS: dict[str, tuple[str, ...]] = {
     "bench": ("emulated",),
     "bus": ("connect", "listen"),
     "px4": ("url",),
-    "winch": ("port", "baud", "id"),
+    "winch": ("port", "baud", "id", "latency_timer_ms"),
     "relay": ("pin", "pin_factory"),
 }
 
@@ -54,6 +54,10 @@ class BenchProfile:
     winch_port: str = ""  # empty: the emulator's MX-64 pseudo-terminal
     winch_baud: int = 57600
     winch_id: int = 1
+    # The SDK's packet timeout is 2 x this + 2 ms. A pseudo-terminal has no latency timer, but a
+    # lockstep run on a loaded machine can leave the emulator unscheduled for tens of ms: the
+    # emulated profile waits 100 ms; a real FTDI adapter's default is 16 ms.
+    winch_latency_timer_ms: float = 50.0
     relay_pin: int | str = 17
     relay_pin_factory: str = "mock"
 
@@ -90,6 +94,7 @@ def load_profile(path: str | Path) -> BenchProfile:
         winch_port=get("winch", "port", "", str),
         winch_baud=get("winch", "baud", 57600, int),
         winch_id=get("winch", "id", 1, int),
+        winch_latency_timer_ms=float(get("winch", "latency_timer_ms", 16.0, (int, float))),
         relay_pin=get("relay", "pin", 17, (int, str)),
         relay_pin_factory=get("relay", "pin_factory", "mock", str),
     )

@@ -24,11 +24,18 @@ from typing import Any
 
 from hil import __version__
 from hil.bench.profile import BenchProfile
-from hil.bus import Bus, BusConfig, ClockSource, Router, keys
+from hil.bus import Bus, BusConfig, ClockSource, keys
 from hil.bus.config import free_tcp_port, loopback_endpoint
 from hil.scenario.loader import load_scenario, resolve_scenario_path
 
 DRIVER_ROLES = ("px4", "winch", "relay", "platform")
+# One worker thread per Zenoh runtime (the default is one per core for each of several runtimes):
+# measured on 2 cores, 100 samples/s cost a subscriber 1.8 % CPU instead of 3.1 % and the router
+# 7 % instead of 12 %, and the bench's seven processes share those two cores.
+ZENOH_RUNTIME = (
+    "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), "
+    "rx: (worker_threads: 1), net: (worker_threads: 1))"
+)
 
 
 class BenchError(RuntimeError):
@@ -45,6 +52,7 @@ class BenchOptions:
     profile: BenchProfile = field(default_factory=BenchProfile)
     kill_emulator_at_s: float | None = None  # fault test: SIGKILL the emulator mid-flight
     timeout_s: float | None = None  # wall limit (default: 120 s + 4 x the duration)
+    realtime_priority: bool = True  # real time: SCHED_FIFO where the OS permits (nodes.py)
 
 
 class Process:
@@ -55,6 +63,7 @@ class Process:
         self.log_path = run_dir / f"{role}.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in wait()
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         self.popen = subprocess.Popen(
             [sys.executable, "-m", "hil.bench.nodes", role, *argv],
             stdout=self._log,
@@ -135,15 +144,24 @@ def run_bench(
     profile = opts.profile
     clock = ClockSource.LOCKSTEP if opts.lockstep else ClockSource.WALL
 
-    router: Router | None = None
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # before this process's first session
+    run_dir.mkdir(parents=True, exist_ok=True)
+    router: Process | None = None
     if profile.connect:
         endpoint = profile.connect
     else:
         endpoint = profile.listen or loopback_endpoint(free_tcp_port())
-        router = Router(listen=[endpoint]).open()
+        rt = ["--realtime-priority"] if not opts.lockstep and opts.realtime_priority else []
+        router_ready = run_dir / "router.json"
+        router = Process(
+            "router", ["--listen", endpoint, "--ready-file", str(router_ready), *rt], run_dir
+        )
+        _wait_ready(router_ready, router, 30.0)
     common = ["--scenario", str(scenario_path), "--connect", _client_endpoint(endpoint)]
     if opts.lockstep:
         common.append("--lockstep")
+    elif opts.realtime_priority:
+        common.append("--realtime-priority")
     bus = Bus(
         BusConfig(
             mode="client", connect=(_client_endpoint(endpoint),), process="runner", clock=clock
@@ -193,6 +211,8 @@ def run_bench(
                 str(profile.winch_baud),
                 "--dxl-id",
                 str(profile.winch_id),
+                "--latency-timer-ms",
+                str(profile.winch_latency_timer_ms),
             ],
             "relay": ["--pin", str(profile.relay_pin), "--pin-factory", profile.relay_pin_factory],
             "platform": [],
@@ -244,7 +264,7 @@ def run_bench(
         counts = recorder.close()
         bus.close()
         if router is not None:
-            router.close()
+            router.stop()
     result: dict[str, Any] = {
         "status": status,
         "reason": reason,
@@ -294,6 +314,8 @@ def _wait_ready(path: Path, proc: Process, timeout_s: float) -> dict[str, str]:
         if path.exists() and path.stat().st_size:
             return dict(json.loads(path.read_text()))
         if not proc.alive:
-            raise BenchError(f"emulator exited with {proc.popen.returncode}: {proc.output_tail()}")
+            raise BenchError(
+                f"{proc.role} exited with {proc.popen.returncode}: {proc.output_tail()}"
+            )
         time.sleep(0.05)
-    raise BenchError(f"emulator not ready within {timeout_s:.0f} s: {proc.output_tail()}")
+    raise BenchError(f"{proc.role} not ready within {timeout_s:.0f} s: {proc.output_tail()}")

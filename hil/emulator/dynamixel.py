@@ -563,6 +563,11 @@ class EmulatedMX64:
     def l_dot(self) -> float:
         return self.motor.l_dot
 
+    @property
+    def operating_mode(self) -> int:
+        """Operating Mode (11) without refreshing the present values (cheap, for 1 kHz loops)."""
+        return self._get("Operating Mode")
+
     def register(self, name: str) -> int:
         """The present value of a register (present values refreshed from the motor)."""
         with self.lock:

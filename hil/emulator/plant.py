@@ -29,7 +29,6 @@ flight starts when every process in ``ready`` beats with state ``active``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import select
 import time
@@ -41,7 +40,7 @@ from gpiozero.pins.mock import MockFactory
 
 from hil.bus import Bus, keys, msgs
 from hil.bus.codec import message_class
-from hil.emulator.dynamixel import EmulatedMX64, WinchParams
+from hil.emulator.dynamixel import MODE_CURRENT, EmulatedMX64, WinchParams
 from hil.emulator.electromagnet import Electromagnet, ElectromagnetParams
 from hil.emulator.platform import PlatformModel, PlatformParams
 from hil.emulator.px4 import Px4Standin, Px4StandinConfig, SetpointRecord
@@ -99,9 +98,11 @@ class Timing:
     latencies_s: list[float] = field(default_factory=list)  # frame publication -> setpoint in
     steps: int = 0
     misses: int = 0  # steps that started more than one period after their deadline
+    step_cost_ns: list[int] = field(default_factory=list)  # CPU of each plant step (wall)
 
     def summary(self) -> dict[str, float]:
         lat = np.asarray(self.latencies_s) * 1e3
+        cost = np.asarray(self.step_cost_ns) / 1e3
         pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: math.nan)
         return {
             "latency_p50_ms": pct(50),
@@ -110,6 +111,8 @@ class Timing:
             "samples": float(lat.size),
             "steps": float(self.steps),
             "deadline_miss_ratio": self.misses / self.steps if self.steps else math.nan,
+            "step_cost_mean_us": float(np.mean(cost)) if cost.size else math.nan,
+            "step_cost_p99_us": float(np.percentile(cost, 99)) if cost.size else math.nan,
         }
 
 
@@ -197,9 +200,11 @@ class PlantEmulator:
         self._slack = False
         self._faults_applied: set[str] = set()
         bus.subscribe(keys.STATE_RELAY, self._on_relay)
-        for key in (keys.STATE_PX4, keys.STATE_WINCH, keys.STATE_PLATFORM, keys.CMD_PLATFORM_VEL):
-            bus.subscribe(key)
-        bus.subscribe(keys.HEARTBEAT_ALL)
+        bus.subscribe(keys.CMD_PLATFORM_VEL)
+        if lockstep:  # the drivers' answers to each frame
+            for key in (keys.STATE_PX4, keys.STATE_WINCH, keys.STATE_PLATFORM):
+                bus.subscribe(key)
+        self._heartbeats = bus.subscribe(keys.HEARTBEAT_ALL)  # closed after the preflight
         bus.subscribe(keys.EVENTS, self._on_event)
         self.aborted = False
 
@@ -232,11 +237,16 @@ class PlantEmulator:
 
     def poll_devices(self, timeout_s: float = 0.0) -> None:
         """Handle what the drivers sent (MAVLink and Protocol 2.0), waiting up to timeout_s."""
-        if timeout_s > 0.0:
-            with contextlib.suppress(OSError, ValueError):
-                select.select([self.px4.fileno(), self.servo.fileno()], [], [], timeout_s)
-        self.px4.poll()
-        self.servo.poll()
+        fds = (self.px4.fileno(), self.servo.fileno())
+        try:
+            ready = select.select(fds, [], [], max(0.0, timeout_s))[0]
+        except (OSError, ValueError):
+            ready = list(fds)
+        if fds[0] in ready:
+            self.px4.poll()
+        deadline = self.servo.next_deadline()
+        if fds[1] in ready or (deadline is not None and deadline <= time.monotonic()):
+            self.servo.poll()
 
     def ready_processes(self) -> list[str]:
         """The processes of ``ready`` that beat with state ``active``."""
@@ -302,6 +312,7 @@ class PlantEmulator:
         else:
             self.t0_ns = self.bus.now_ns()
         self.status = "flying"
+        self._heartbeats.close()  # only the preflight needs them (fewer callbacks in flight)
         self.event("flight_start", f"{'lockstep' if self.lockstep else 'realtime'} flight starts")
 
     def run(self) -> None:
@@ -343,6 +354,7 @@ class PlantEmulator:
                 self._frame()
             self.poll_devices()
             self._physics_step()
+            self.timing.step_cost_ns.append(time.monotonic_ns() - now)
 
     def _wait_acks(self, t_ns: int, since_ns: int) -> None:
         deadline = time.monotonic() + self.ack_timeout_s
@@ -382,7 +394,7 @@ class PlantEmulator:
     def _physics_step(self) -> None:
         t = self.t
         self._apply_faults(t)
-        f, tau = self.px4.step(self._vehicle_time(), self.x)
+        f, tau = self.px4.step(self._vehicle_time(), self.x, receive=False)
         self.cmd[0] = f
         self.cmd[1:4] = tau
         if self.platform is not None:
@@ -397,12 +409,13 @@ class PlantEmulator:
             self.event("release", "the electromagnet let go", p_pay)
         # The servo's position hold is stiff (~65 kN/m on the cable): its force is coupled to the
         # plant every WINCH_SUBSTEPS-th of a step, which keeps that coupling stable.
-        hs = self.h / WINCH_SUBSTEPS
+        n_sub = 1 if self.servo.operating_mode == MODE_CURRENT else WINCH_SUBSTEPS
+        hs = self.h / n_sub
         flags = 0
         td = np.zeros(5)
-        for i in range(WINCH_SUBSTEPS):
+        for i in range(n_sub):
             self.servo.set_cable_state(float(self.x[3]), float(self.x[9]))
-            self.cmd[4] = self.servo.step(hs, max(0.0, self.tension)).f_l
+            self.cmd[4] = self.servo.step(hs, max(0.0, self.tension), max_substep_s=hs).f_l
             step_flags, self.tension, step_td = dyn.advance(
                 self.x,
                 self.cmd,
@@ -491,20 +504,22 @@ class PlantEmulator:
         frame = self._captures.popleft()
         plat_frame = self._plat_captures.popleft()
         t_ns = self.t_ns()
-        self._publish_truth(t_ns)
         blackout = self.faults.mocap_blackout
         if blackout is not None and blackout[0] <= self.t < blackout[0] + blackout[1]:
             if "blackout" not in self._faults_applied:
                 self._faults_applied.add("blackout")
                 self.event("fault", f"injected: motion capture stops for {blackout[1]:g} s")
+            self._publish_truth(t_ns)
             return False
         if self.mocap.dropout and self.rng.random() < self.mocap.dropout:
+            self._publish_truth(t_ns)
             return False
         quad, pay, q_wxyz, yaw = frame
         self._frame_mono[int(t_ns // 1_000_000) & 0xFFFFFFFF] = time.monotonic_ns()
         if len(self._frame_mono) > 1000:
             self._frame_mono.pop(next(iter(self._frame_mono)))
         self._publish_bodies(t_ns, quad, pay, q_wxyz, plat_frame, yaw)
+        self._publish_truth(t_ns)  # after the bodies: the controller's inputs go out first
         self.frames_sent += 1
         return True
 

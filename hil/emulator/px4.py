@@ -491,8 +491,13 @@ class Px4Standin:
             self._handle_due()
             self._flush()
 
-    def step(self, t: float, plant_state: np.ndarray) -> tuple[float, np.ndarray]:
-        """Advance to time ``t`` (s) with the plant's current state; return (f, tau_flu)."""
+    def step(
+        self, t: float, plant_state: np.ndarray, receive: bool = True
+    ) -> tuple[float, np.ndarray]:
+        """Advance to time ``t`` (s) with the plant's current state; return (f, tau_flu).
+
+        ``receive=False`` skips reading the socket (a caller that polls it already).
+        """
         with self._lock:
             x = np.asarray(plant_state, dtype=float)
             dt = t - self.t if self._stepped else 0.0
@@ -501,7 +506,8 @@ class Px4Standin:
             self.t = t
             self._x = x
             self._update_accel(dt, x)
-            self._receive()
+            if receive:
+                self._receive()
             self._handle_due()
             self._update_modes(t, x)
             throttle, rates = self._control_setpoint(x)

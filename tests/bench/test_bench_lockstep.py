@@ -1,0 +1,116 @@
+"""exp2_landing flown over the bus in lockstep: every part in its own process, the real client
+libraries against the stand-ins, compared with ``hil sim --sensor`` on the same scenario.
+
+Tolerances (stated in the README's bench section): the bench differs from the simulator where
+the hardware does, so the two flights agree to within what those differences explain:
+
+* the attitude goes through PX4's rate loop, mixer and motor lag (tau -> rate setpoint
+  k_o tau / fre) instead of the torque of (19) acting directly;
+* f_l goes through the MX-64's Goal Current (3.36 mA = 0.33 N steps at r = 15 mm) and the
+  emulated gear friction, which is why e_l is a few times larger on the bench;
+* the release waits for the relay's two-step protocol and the magnet's 15 ms.
+
+Measured (lockstep, this machine): swing max/RMS within 5 % of the simulator's, e_x/e_y RMS
+within 5 %, e_z RMS 4.7 vs 2.3 mm, e_l RMS 9.5 vs 2.9 mm, landing offset within 7 mm and
+touchdown speed within 0.02 m/s.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from analysis.commands import analyze
+from hil.bench import BenchOptions, run_bench
+from hil.cli import run_sim
+
+
+@pytest.fixture(scope="module")
+def bench_flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("bench") / "exp2_landing_bench.mcap"
+    return run_bench("exp2_landing", BenchOptions(lockstep=True, out=out))
+
+
+@pytest.fixture(scope="module")
+def sim_flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("sim") / "exp2_landing_sim.mcap"
+    return run_sim("exp2_landing", None, out, sensor=True)
+
+
+def test_lands_on_the_platform(bench_flight: dict[str, Any]) -> None:
+    r = bench_flight
+    assert r["status"] == "complete", r["reason"]
+    assert r["late"] == {}, "a driver missed a lockstep frame"
+    assert all(code == 0 for code in r["exit_codes"].values()), r["exit_codes"]
+    land = r["landing"]
+    assert land["released"] and land["landed_on_platform"]
+    assert max(abs(v) for v in land["offset"]) < 0.25  # inside the 0.5 m footprint
+    kinds = [e["kind"] for e in r["events"]]
+    assert (
+        kinds.index("release_trigger") < kinds.index("release") < kinds.index("touchdown_platform")
+    )
+    for bad in ("abort", "px4_fault", "winch_fault", "driver_late", "mocap_stale"):
+        assert bad not in kinds
+
+
+def test_metrics_agree_with_the_simulator(
+    bench_flight: dict[str, Any], sim_flight: dict[str, Any]
+) -> None:
+    b, s = bench_flight["metrics"], sim_flight["metrics"]
+    for key in ("theta_x_max_deg", "theta_y_max_deg", "theta_x_rms_deg", "theta_y_rms_deg"):
+        assert b[key] == pytest.approx(s[key], rel=0.10), key
+    for key in ("e_x_rms", "e_y_rms", "e_x_max", "e_y_max"):
+        assert b[key] == pytest.approx(s[key], rel=0.25, abs=0.002), key
+    for key in ("e_z_rms", "e_z_max"):
+        assert b[key] < s[key] + 0.006, key  # PX4's inner loop and motor lag
+    for key in ("e_l_rms", "e_l_max"):
+        assert b[key] < s[key] + 0.012, key  # Goal Current steps and gear friction
+    bl, sl = bench_flight["landing"], sim_flight["landing"]
+    assert bl["touchdown_speed"] == pytest.approx(sl["touchdown_speed"], abs=0.1)
+    for i in range(2):
+        assert bl["offset"][i] == pytest.approx(sl["offset"][i], abs=0.02)
+
+
+def test_recording_reads_back_with_the_metrics_it_printed(bench_flight: dict[str, Any]) -> None:
+    entry = analyze([bench_flight["log"]])["flights"][0]
+    for key, value in bench_flight["metrics"].items():
+        assert entry["metrics"][key] == pytest.approx(value, rel=1e-9, abs=1e-12)
+    assert entry["duration_s"] == pytest.approx(15.0, abs=0.02)
+    assert bench_flight["recorder"]["dropped"] == 0
+
+
+def test_cli_json_shape(tmp_path: Path) -> None:
+    """``hil bench --json`` on a short flight: the documented keys, exit 0."""
+    scenario = tmp_path / "short.toml"
+    text = Path("scenarios/exp2_landing.toml").read_text()
+    text = text.replace("duration_s = 15.0", "duration_s = 2.0")
+    text = text.replace("pd = [1.8, 3.0, 1.2, 0.9]", "pd = [0.0, 0.0, 1.8, 0.7]")  # hover at p0
+    scenario.write_text(text)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "bench",
+            str(scenario),
+            "--lockstep",
+            "--json",
+            "--out",
+            str(tmp_path / "short.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["status"] == "complete"
+    assert set(result["landing"]) == {"released", "landed_on_platform", "touchdown_speed", "offset"}
+    assert result["landing"]["released"] is False  # hovering high above the platform
+    assert {"e_x_rms", "theta_x_max_deg"} <= set(result["metrics"])
+    assert Path(result["log"]).exists()
