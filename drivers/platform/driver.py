@@ -16,9 +16,10 @@ Lifecycle: ``configure`` subscribes the mocap body (without a bus, a lockstep lo
 ``on_mocap`` and applies ``last_command`` itself); ``activate`` needs a fresh pose and starts
 the reference clock; ``step()`` is one cycle (Twist out, PlatformState on ``hil/state/platform``);
 a pose older than ``mocap_timeout_s`` makes the cycle STALE and commands zero speed, where
-old means received that long ago (local monotonic time) *or* stamped that long before the bus
-time of the cycle (a mocap stream that keeps repeating a frozen frame), or stamped that far
-ahead of it (the clocks disagree); a non-finite command is never sent (zero instead, FAULT);
+old means received that long ago (local monotonic time; not on a lockstep bus, where only bus
+time counts) *or* stamped that long before the bus time of the cycle (a mocap stream that
+keeps repeating a frozen frame), or stamped that far ahead of it (the clocks disagree); a
+non-finite command is never sent (zero instead, FAULT);
 ``deactivate`` sends zero speed (``stop_repeats`` times). ``step()`` must be called at a steady
 rate (``start_thread`` does): a driver that is only stepped from mocap callbacks sends nothing
 when the mocap stream stops, and the base then relies on its own command timeout.
@@ -37,6 +38,7 @@ import numpy as np
 
 from drivers.base import CycleStatus, Driver, DriverError, DriverState
 from hil.bus import keys, msgs
+from hil.bus.clock import LockstepClock
 from hil.bus.session import Bus, BusError, Received, Subscription
 from hil.emulator.platform import limit_norm, wrap_angle
 from hil.trajectory.base import Trajectory
@@ -238,7 +240,10 @@ class PlatformDriver(Driver):
             return "no mocap pose yet"
         limit = self.config.mocap_timeout_s
         received_s = self.pose_age_s()
-        if received_s > limit:
+        # In a lockstep run time is bus time: a stall of the wall clock between receipt and
+        # step says nothing about the pose (the stamp check below still applies).
+        lockstep = self.bus is not None and isinstance(self.bus.clock, LockstepClock)
+        if received_s > limit and not lockstep:
             return f"mocap stale: last pose received {received_s:.3f} s ago"
         stamp_s = (int(now_ns) - pose.t_ns) / NS_PER_S
         if stamp_s > limit:
