@@ -46,11 +46,13 @@ from __future__ import annotations
 
 import math
 import select
+import termios
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
+import serial
 from dynamixel_sdk import (
     BROADCAST_ID,
     COMM_RX_CORRUPT,
@@ -215,6 +217,7 @@ class WaitingPortHandler(PortHandler):
         super().__init__(port_name)
         self.latency_timer_ms = latency_timer_ms
         self.poll_wait_s = poll_wait_s
+        self.link_lost = False  # the port raised: the device is gone
 
     def setPacketTimeout(self, packet_length: int) -> None:
         """The SDK's packet timeout, with this port's latency timer instead of 16 ms."""
@@ -224,9 +227,29 @@ class WaitingPortHandler(PortHandler):
         )
 
     def readPort(self, length: int) -> bytes:
-        if self.ser.in_waiting == 0:
-            select.select([self.ser.fileno()], [], [], self.poll_wait_s)
-        return bytes(self.ser.read(length))
+        """Read what is there; a port that went away (a cut cable, the stand-in's process
+        ended) reads as silence, so the SDK times out and the driver's fault path runs."""
+        try:
+            if self.ser.in_waiting == 0:
+                select.select([self.ser.fileno()], [], [], self.poll_wait_s)
+            return bytes(self.ser.read(length))
+        except (OSError, serial.SerialException, termios.error):
+            self.link_lost = True
+            time.sleep(self.poll_wait_s)  # do not spin on a dead port
+            return b""
+
+    def clearPort(self) -> None:
+        try:
+            super().clearPort()
+        except (OSError, serial.SerialException, termios.error):
+            self.link_lost = True
+
+    def writePort(self, packet: list[int]) -> int:
+        try:
+            return int(super().writePort(packet))
+        except (OSError, serial.SerialException, termios.error):
+            self.link_lost = True
+            return 0
 
 
 class _SyncRead(GroupSyncRead):

@@ -29,6 +29,7 @@ from hil.sim.release import release_condition
 from hil.sim.sensors import MarkerEstimator
 from hil.sim.simulator import DIVERGENCE_ERROR_M, SWING_LIMIT_RAD, make_controller
 
+LOCKSTEP_SILENCE_S = 2.0  # lockstep: no hil/clock this long (wall) aborts
 GEOFENCE_M = 1.5  # |xi - xi_d| beyond this on any axis aborts the flight
 
 
@@ -84,6 +85,7 @@ class BenchController:
         self._hover = np.array([(p.M + p.m) * p.g, 0.0, 0.0, 0.0, -p.m * p.g, 0.0, 0.0, 0.0])
         self.ticks = 0
         self.frames_used = 0
+        self._last_clock_mono = time.monotonic()
         self._last_ref = np.zeros(12)
         self._pending_release: tuple[float, np.ndarray, np.ndarray, Any] | None = None
         self.tick_cost_ns: list[int] = []  # wall time from frame to commands out
@@ -116,11 +118,14 @@ class BenchController:
         kind = received.msg.kind
         if kind == "flight_start":
             self.t0_ns = msgs.stamp_ns(received.msg)
+            self._last_clock_mono = time.monotonic()
             self.flying = True
         elif kind == "flight_end" or (kind == "stop" and received.msg.detail):
             self.finished = True
         elif kind == "px4_fault":
             self.abort(f"PX4: {received.msg.detail}")
+        elif kind == "winch_fault":
+            self.abort(f"winch: {received.msg.detail}")
 
     def _on_body(self, received: Received) -> None:
         t_ns = msgs.stamp_ns(received.msg)
@@ -137,6 +142,7 @@ class BenchController:
             self.tick(t_ns)
 
     def _on_clock(self, received: Received) -> None:
+        self._last_clock_mono = time.monotonic()
         t_ns = msgs.stamp_ns(received.msg)
         if t_ns % self.period_ns == 0:
             self.tick(t_ns)
@@ -280,7 +286,12 @@ class BenchController:
             t_ns = self.bus.now_ns()
             self._publish(t_ns, 0.0, self._out)
             return
-        if self.lockstep or self.t0_ns is None:
+        if self.lockstep:  # bus time stopped: the emulator is gone
+            silent = time.monotonic() - self._last_clock_mono
+            if silent > LOCKSTEP_SILENCE_S:
+                self.abort(f"no bus time from the emulator for {silent:.1f} s")
+            return
+        if self.t0_ns is None:
             return
         if self._last_frame_t is None:
             return

@@ -252,15 +252,16 @@ def run_winch(args: argparse.Namespace, stop: Stop) -> int:
             status = CycleStatus.REJECTED
             if winch.state is DriverState.ACTIVE:
                 status = winch.write(float(received.msg.effort[0]))
-                winch.read()
-            if (
-                status in (CycleStatus.FAULT, CycleStatus.TIMEOUT)
-                or winch.state is DriverState.ERROR
-            ):
+                read_status = winch.read()
+                if status is CycleStatus.OK:
+                    status = read_status
+            if status is CycleStatus.FAULT or winch.state is DriverState.ERROR:
                 text = f"winch {status.value}: {winch.status.detail}"
                 if text not in reported:
                     reported.add(text)
                     publish_event(bus, "winch_fault", text)
+            elif status is CycleStatus.TIMEOUT:  # one lost answer: the next cycle retries
+                publish_event(bus, "winch_comm", f"winch timeout: {winch.status.detail}")
             r = winch.reading
             values = (r.l, r.l_dot, r.tension) if r is not None else (math.nan,) * 3
             bus.publish(
@@ -335,6 +336,11 @@ def run_platform(args: argparse.Namespace, stop: Stop) -> int:
         bus.subscribe(keys.MOCAP_PLATFORM, on_mocap)
         while not stop:
             stop.wait(0.05)
+            pose = driver.pose
+            silent_s = math.inf if pose is None else (time.monotonic_ns() - pose.mono_ns) / 1e9
+            if driver.state is DriverState.ACTIVE and silent_s > COMMAND_TIMEOUT_S:
+                publish_event(bus, "platform_stop", f"no platform pose for {silent_s:.1f} s: stop")
+                driver.deactivate()  # zero speed, repeated
     finally:
         driver.close()
         beat.stop()
@@ -423,10 +429,10 @@ def parser() -> argparse.ArgumentParser:
 # Real-time priorities (SCHED_FIFO) of the processes on the latency path in real-time runs, as a
 # HIL bench on a PREEMPT_RT kernel would run them; every one of them sleeps between its cycles.
 RT_PRIORITY = {
-    "router": 50,
-    "emulator": 50,
-    "controller": 45,
-    "px4": 45,
+    "emulator": 60,  # the 1 kHz plant
+    "router": 55,
+    "controller": 50,
+    "px4": 50,
     "winch": 40,
     "platform": 40,
 }

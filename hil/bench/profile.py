@@ -55,9 +55,9 @@ class BenchProfile:
     winch_baud: int = 57600
     winch_id: int = 1
     # The SDK's packet timeout is 2 x this + 2 ms. A pseudo-terminal has no latency timer, but a
-    # lockstep run on a loaded machine can leave the emulator unscheduled for tens of ms: the
-    # emulated profile waits 100 ms; a real FTDI adapter's default is 16 ms.
-    winch_latency_timer_ms: float = 50.0
+    # lockstep run saturates both cores and can leave the emulator unscheduled for ~100 ms
+    # (seen): the emulated profile waits 302 ms; a real FTDI adapter's default is 16 ms.
+    winch_latency_timer_ms: float = 150.0
     relay_pin: int | str = 17
     relay_pin_factory: str = "mock"
 

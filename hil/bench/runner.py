@@ -9,6 +9,7 @@ state), then the emulator, then the router. Ctrl-C does the same.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -29,6 +30,7 @@ from hil.bus.config import free_tcp_port, loopback_endpoint
 from hil.scenario.loader import load_scenario, resolve_scenario_path
 
 DRIVER_ROLES = ("px4", "winch", "relay", "platform")
+KILL_GRACE_S = 4.0  # after the emulator is killed: longer than the PX4 driver's link timeout
 # One worker thread per Zenoh runtime (the default is one per core for each of several runtimes):
 # measured on 2 cores, 100 samples/s cost a subscriber 1.8 % CPU instead of 3.1 % and the router
 # 7 % instead of 12 %, and the bench's seven processes share those two cores.
@@ -181,6 +183,7 @@ def run_bench(
         "p_d": json.dumps([float(v) for v in scenario.p_d]),
     }
     recorder = BusRecorder(bus, log_path, metadata)
+    bus.subscribe(keys.STATE_RELAY)  # the payload's hold, for the result
     if on_bus is not None:
         on_bus(bus)  # e.g. the live viewer subscribes
     procs: dict[str, Process] = {}
@@ -240,7 +243,7 @@ def run_bench(
                 reason = f"{p.role} exited with {p.popen.returncode}: {p.output_tail()}"
                 if killed and p.role == "emulator":
                     reason = "the emulator was killed mid-flight"
-                    time.sleep(2.0)  # let the drivers see it and go safe
+                    time.sleep(KILL_GRACE_S)  # the drivers' own watchdogs see it and go safe
                 break
             if time.monotonic() - started > timeout_s:
                 status, reason = "timeout", f"no end of flight within {timeout_s:.0f} s"
@@ -258,10 +261,23 @@ def run_bench(
     finally:
         say("shutting down")
         exit_codes = {}
+        if "controller" in procs:  # it ends by itself at the end of the flight
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                procs["controller"].popen.wait(5.0)
         for role in ("controller", *DRIVER_ROLES, "emulator"):
             if role in procs:
                 exit_codes[role] = procs[role].stop()
         counts = recorder.close()
+        last_relay = bus.latest(keys.STATE_RELAY)
+        relay = (
+            {}
+            if last_relay is None
+            else {
+                "energized": bool(last_relay.msg.energized),
+                "state": str(last_relay.msg.state),
+                "rejected": int(last_relay.msg.rejected),
+            }
+        )
         bus.close()
         if router is not None:
             router.stop()
@@ -282,6 +298,7 @@ def run_bench(
             if k not in ("emulator_summary",)
         ],
         "landing": landing_summary(recorder.events),
+        "relay": relay,
         "metrics": {},
     }
     if log_path.exists() and recorder.writer is not None:

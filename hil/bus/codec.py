@@ -41,7 +41,7 @@ FINITE_TYPES = frozenset(
         keys.CONTROL_INPUT,
         keys.PLATFORM_STATE,
         keys.RELAY_STATE,
-        "hil_msgs/msg/PlantState",
+        # not PlantState: NaN is its "no value" (the cable's geometry once the payload is off)
         "hil_msgs/msg/Reference",
         "hil_msgs/msg/MocapMeasurement",
         "hil_msgs/msg/AdaptiveEstimates",

@@ -130,7 +130,7 @@ class PlantEmulator:
         winch: WinchParams = BENCH_WINCH,
         acks: tuple[str, ...] = ("px4", "winch", "platform"),
         ready: tuple[str, ...] = ("px4", "winch", "relay", "platform", "controller"),
-        ack_timeout_s: float = 2.0,
+        ack_timeout_s: float = 0.5,
         dxl_id: int = 1,
     ) -> None:
         self.scenario = scenario
@@ -190,7 +190,8 @@ class PlantEmulator:
         self._idle_s = 0.0
         self._frame_mono: dict[int, int] = {}  # stamp (ms) -> monotonic ns of publication
         self.timing = Timing()
-        self.late: dict[str, int] = {}
+        self.late: dict[str, int] = {}  # frames each driver did not answer in time
+        self._behind: set[str] = set()  # drivers that missed the last frame
         self.frames_sent = 0
         self.t0_ns = 0  # bus time of flight t = 0
         self.step_index = 0
@@ -327,14 +328,26 @@ class PlantEmulator:
             self.event("flight_end", f"ran {self.t:g} s")
 
     def _run_lockstep(self) -> None:
+        paced_from: tuple[float, float] | None = None  # (wall, flight time) of the abort
         while self.step_index < self.n_steps and not self.done:
             k = self.step_index
             if k % self.steps_per_frame == 0:
                 since_ns = time.monotonic_ns()  # answers older than the frame do not count
-                self._frame()
+                sent = self._frame()
                 self.bus.advance_clock(self.t_ns())  # after the frame: the controller's tick
                 if k % self.steps_per_tick == 0 and not self.aborted:
-                    self._wait_acks(self.t_ns(), since_ns)
+                    # PX4 and winch answer the controller's command, which comes every tick;
+                    # the platform answers frames only
+                    acks = [a for a in self.acks if sent or a != "platform"]
+                    self._wait_acks(self.t_ns(), since_ns, acks)
+                elif self.aborted:
+                    # Nobody commands any more; the devices act on their own clocks (PX4's
+                    # failsafe, the winch's hold), so the plant goes on in real time.
+                    if paced_from is None:
+                        paced_from = (time.monotonic(), self.t)
+                    due = paced_from[0] + (self.t - paced_from[1])
+                    while (left := due - time.monotonic()) > 0.0:
+                        self.poll_devices(left)
             self._physics_step()
 
     def _run_realtime(self) -> None:
@@ -356,21 +369,30 @@ class PlantEmulator:
             self._physics_step()
             self.timing.step_cost_ns.append(time.monotonic_ns() - now)
 
-    def _wait_acks(self, t_ns: int, since_ns: int) -> None:
-        deadline = time.monotonic() + self.ack_timeout_s
+    def _wait_acks(self, t_ns: int, since_ns: int, acks: list[str]) -> None:
+        """Wait for the drivers' answers to the frame at ``t_ns``.
+
+        A driver that missed the previous frame is waited for one controller period only: while
+        it is busy with something on its own clock (a servo reboot, a hold settling), the plant
+        goes on in real time instead of freezing under it.
+        """
+        period_s = self.steps_per_tick * self.h
+        busy = any(a in self._behind for a in acks)
+        deadline = time.monotonic() + (period_s if busy else self.ack_timeout_s)
         keys_of = {
             "px4": keys.STATE_PX4,
             "winch": keys.STATE_WINCH,
             "platform": keys.STATE_PLATFORM,
         }
-        pending = [a for a in self.acks if a in keys_of]
+        pending = [a for a in acks if a in keys_of]
         while pending:
             self.poll_devices(0.0005)
             pending = [a for a in pending if not self._answered(keys_of[a], t_ns, since_ns)]
             if pending and time.monotonic() > deadline:
                 for a in pending:
                     self.late[a] = self.late.get(a, 0) + 1
-                    if self.late[a] == 1:
+                    if a not in self._behind:
+                        self._behind.add(a)
                         last = self.bus.latest(keys_of[a])
                         seen = "nothing"
                         if last is not None:
@@ -378,9 +400,14 @@ class PlantEmulator:
                             seen = f"stamp {stamp_s:.3f} s, {last.age_s():.2f} s ago"
                         self.event(
                             "driver_late",
-                            f"{a} did not answer the frame at {self.t:.3f} s (last: {seen})",
+                            f"{a} did not answer the frame at {self.t:.3f} s (last: {seen}); "
+                            "the plant runs in real time until it does",
                         )
                 break
+        for a in acks:
+            if a not in pending and a in self._behind:
+                self._behind.discard(a)
+                self.event("driver_back", f"{a} answers frames again at {self.t:.3f} s")
         self.poll_devices()
 
     def _answered(self, key: str, t_ns: int, since_ns: int) -> bool:
@@ -485,6 +512,12 @@ class PlantEmulator:
             with self.servo.lock:
                 self.servo.faults.overload = True
             self.event("fault", "injected: the winch servo reports overload")
+        elif "winch" in self._faults_applied and self.servo.faults.overload:
+            # a transient overload (a snag): once latched, the load is gone again, so the
+            # servo holds after the driver's reboot
+            with self.servo.lock:
+                if self.servo.hardware_error:
+                    self.servo.faults.overload = False
 
     # --- output ---------------------------------------------------------------------------
     def _frame(self) -> bool:

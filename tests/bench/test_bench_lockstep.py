@@ -10,9 +10,11 @@ the hardware does, so the two flights agree to within what those differences exp
   emulated gear friction, which is why e_l is a few times larger on the bench;
 * the release waits for the relay's two-step protocol and the magnet's 15 ms.
 
-Measured (lockstep, this machine): swing max/RMS within 5 % of the simulator's, e_x/e_y RMS
-within 5 %, e_z RMS 4.7 vs 2.3 mm, e_l RMS 9.5 vs 2.9 mm, landing offset within 7 mm and
-touchdown speed within 0.02 m/s.
+Measured (lockstep, this machine, against ``hil sim`` with the bench's mocap model): swing
+max/RMS within 5 % (3.05 vs 2.91 deg theta_y max), e_x/e_y RMS within 15 % (10.7 - 12.1 vs
+10.6 mm over runs, 18.6 vs 18.0 mm), e_z RMS 4.7 vs 4.9 mm, e_l RMS 9.5 vs 1.5 mm (the winch), landing offset
+within 3 mm and touchdown speed within 0.02 m/s; the release comes ~0.3 s later (the cable is
+~1 cm short of l_d, so the payload reaches d_r later on the slow final descent).
 """
 
 from __future__ import annotations
@@ -38,8 +40,16 @@ def bench_flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def sim_flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    out = tmp_path_factory.mktemp("sim") / "exp2_landing_sim.mcap"
-    return run_sim("exp2_landing", None, out, sensor=True)
+    """``hil sim`` with the motion-capture model set to what the bench's emulator publishes by
+    default (100 Hz, no latency, no noise): the controller then sees the same measurements."""
+    work = tmp_path_factory.mktemp("sim")
+    text = Path("scenarios/exp2_landing.toml").read_text()
+    text = text.replace("rate_hz = 200.0", "rate_hz = 100.0")
+    text = text.replace("latency_s = 0.005", "latency_s = 0.0")
+    text = text.replace("noise_std_m = 0.0005", "noise_std_m = 0.0")
+    scenario = work / "exp2_landing_bench_mocap.toml"
+    scenario.write_text(text)
+    return run_sim(str(scenario), None, work / "exp2_landing_sim.mcap", sensor=True)
 
 
 def test_lands_on_the_platform(bench_flight: dict[str, Any]) -> None:
@@ -65,15 +75,17 @@ def test_metrics_agree_with_the_simulator(
     for key in ("theta_x_max_deg", "theta_y_max_deg", "theta_x_rms_deg", "theta_y_rms_deg"):
         assert b[key] == pytest.approx(s[key], rel=0.10), key
     for key in ("e_x_rms", "e_y_rms", "e_x_max", "e_y_max"):
-        assert b[key] == pytest.approx(s[key], rel=0.25, abs=0.002), key
+        # the metric window ends at the release, which the bench's relay protocol makes come
+        # 0.3 - 0.5 s later and not at the same instant in every run (e_x RMS 10.7 - 12.1 mm seen)
+        assert b[key] == pytest.approx(s[key], rel=0.20), key
     for key in ("e_z_rms", "e_z_max"):
-        assert b[key] < s[key] + 0.006, key  # PX4's inner loop and motor lag
+        assert b[key] == pytest.approx(s[key], abs=0.003), key  # PX4's inner loop, motor lag
     for key in ("e_l_rms", "e_l_max"):
         assert b[key] < s[key] + 0.012, key  # Goal Current steps and gear friction
     bl, sl = bench_flight["landing"], sim_flight["landing"]
     assert bl["touchdown_speed"] == pytest.approx(sl["touchdown_speed"], abs=0.1)
     for i in range(2):
-        assert bl["offset"][i] == pytest.approx(sl["offset"][i], abs=0.02)
+        assert bl["offset"][i] == pytest.approx(sl["offset"][i], abs=0.01)
 
 
 def test_recording_reads_back_with_the_metrics_it_printed(bench_flight: dict[str, Any]) -> None:

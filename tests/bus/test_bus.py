@@ -31,6 +31,7 @@ from hil.bus import (
     loopback_endpoint,
     msgs,
 )
+from hil.recording.schema import STATE_COLUMNS
 
 TIMEOUT_S = 5.0
 
@@ -505,3 +506,17 @@ def test_watchdog_reports_late_processes(pair: tuple[Bus, Bus]) -> None:
         Watchdog(b, ["x"], timeout_s=0.0)
     with pytest.raises(ValueError, match="rate_hz"):
         HeartbeatPublisher(a, rate_hz=0.0)
+
+
+def test_plant_state_carries_nan_for_absent_channels() -> None:
+    """After a release the emulator's ground truth has no cable geometry (NaN l, theta, ...):
+    that is the recording's "no value", so it must reach the recorder."""
+    n = len(STATE_COLUMNS)
+    values = np.linspace(0.1, 2.0, n)
+    values[3:6] = math.nan
+    payload = codec.encode(msgs.fixed(keys.PLANT_STATE, 7, values))
+    decoded = codec.decode(payload, keys.PLANT_STATE)
+    got = msgs.fixed_values(decoded)
+    assert np.all(np.isnan(got[3:6])) and np.allclose(got[6:], values[6:])
+    ok, error = codec.Decoder().try_decode(keys.TRUTH_STATE, payload, None)
+    assert ok is not None, error
