@@ -52,7 +52,8 @@ def main() -> None:
         print("  no timing (the emulator did not finish the flight)")
         return
     print(
-        f"  mocap frame -> PX4 setpoint back in the emulator: p50 {timing['latency_p50_ms']:.2f} ms,"
+        "  mocap frame -> PX4 setpoint back in the emulator:"
+        f" p50 {timing['latency_p50_ms']:.2f} ms,"
         f" p99 {timing['latency_p99_ms']:.2f} ms, max {timing['latency_max_ms']:.2f} ms"
         f" over {timing['samples']:.0f} frames (target p99 <= 2 ms)"
     )

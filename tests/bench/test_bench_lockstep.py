@@ -12,9 +12,10 @@ the hardware does, so the two flights agree to within what those differences exp
 
 Measured (lockstep, this machine, against ``hil sim`` with the bench's mocap model): swing
 max/RMS within 5 % (3.05 vs 2.91 deg theta_y max), e_x/e_y RMS within 15 % (10.7 - 12.1 vs
-10.6 mm over runs, 18.6 vs 18.0 mm), e_z RMS 4.7 vs 4.9 mm, e_l RMS 9.5 vs 1.5 mm (the winch), landing offset
-within 3 mm and touchdown speed within 0.02 m/s; the release comes ~0.3 s later (the cable is
-~1 cm short of l_d, so the payload reaches d_r later on the slow final descent).
+10.6 mm over runs, 18.6 vs 18.0 mm), e_z RMS 4.7 vs 4.9 mm, e_l RMS 9.5 vs 1.5 mm (the
+winch), landing offset within 3 mm and touchdown speed within 0.02 m/s; the release comes
+~0.3 s later (the cable is ~1 cm short of l_d, so the payload reaches d_r later on the slow
+final descent).
 """
 
 from __future__ import annotations
