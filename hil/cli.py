@@ -155,6 +155,8 @@ def _print_bench_summary(result: dict[str, Any]) -> None:
             f"p99 {tm['latency_p99_ms']:.2f} ms, deadline misses {tm['deadline_miss_ratio']:.4%}"
         )
     for e in result["events"]:
+        if e["kind"] == "flight_end":
+            break  # after it: the drivers' own end-of-flight holds
         if e["kind"] in (
             "abort",
             "fault",
@@ -164,6 +166,7 @@ def _print_bench_summary(result: dict[str, Any]) -> None:
             "driver_late",
             "mocap_stale",
             "stop",
+            "platform_stop",
         ):
             print(f"  event {e['t']:7.3f} s  {e['kind']}: {e['detail']}")
 

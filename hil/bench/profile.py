@@ -1,25 +1,19 @@
-"""Hardware profiles: which devices the bench talks to (``scenarios/bench/*.toml``).
+"""Hardware profiles: which devices the bench's drivers talk to (``scenarios/bench/*.toml``).
 
-The default profile is the emulated one: every device is the emulator's stand-in, found through
-the endpoints the emulator announces. A profile for real electronics names the serial ports,
-baud rates, the Dynamixel ID, the GPIO pin, the MAVLink URL and the router endpoint; a device
-left out stays emulated only if the whole profile is (``emulated = true``).
+The plant is always the emulator's: a profile chooses, device by device, whether a driver talks
+to the emulator's stand-in (the default) or to the real electronics, and where the run's router
+listens. The emulator couples to a real device through the state its driver puts on the bus.
 
-Example (``scenarios/bench/lab_example.toml``)::
-
-    [bench]
-    emulated = false
-    [bus]
-    listen = "tcp/0.0.0.0:7447"
-    [px4]
-    url = "/dev/ttyACM0"
-    [winch]
-    port = "/dev/ttyUSB0"
-    baud = 57600
-    id = 1
-    [relay]
-    pin = 17
-    pin_factory = "lgpio"
+* ``[relay] pin, pin_factory``: a real GPIO (gpiozero's lgpio / rpigpio / pigpio / native pin
+  factories on the Pi that drives the relay). The emulated magnet follows the relay state the
+  driver reports, so the real relay board releases the emulated payload.
+* ``[bus] listen / connect``: a multi-machine bench; with ``[relay] remote = true`` the runner
+  does not start the relay driver but waits for the one on the relay's Pi to join the router.
+* ``[winch] port, baud, id, latency_timer_ms`` and ``[px4] url``: the drivers support real
+  devices (the driver tests run them over a pseudo-terminal and UDP), but the emulator cannot yet
+  take the cable length from a real spool or feed a real Pixhawk its sensors (PX4's HITL link,
+  HIL_SENSOR / HIL_ACTUATOR_CONTROLS); :func:`check_supported` refuses those with a message
+  naming the key. ``latency_timer_ms`` alone applies to the emulated servo too.
 """
 
 from __future__ import annotations
@@ -33,11 +27,10 @@ from hil.bus.config import check_endpoint
 
 PIN_FACTORIES = ("mock", "lgpio", "rpigpio", "pigpio", "native")
 _KEYS: dict[str, tuple[str, ...]] = {
-    "bench": ("emulated",),
     "bus": ("connect", "listen"),
     "px4": ("url",),
     "winch": ("port", "baud", "id", "latency_timer_ms"),
-    "relay": ("pin", "pin_factory"),
+    "relay": ("pin", "pin_factory", "remote"),
 }
 
 
@@ -47,7 +40,6 @@ class ProfileError(ValueError):
 
 @dataclass(frozen=True)
 class BenchProfile:
-    emulated: bool = True
     connect: str = ""  # join this router instead of opening one
     listen: str = ""  # where the run's own router listens (default: a free loopback port)
     px4_url: str = ""  # empty: the emulator's PX4 stand-in
@@ -60,6 +52,7 @@ class BenchProfile:
     winch_latency_timer_ms: float = 150.0
     relay_pin: int | str = 17
     relay_pin_factory: str = "mock"
+    relay_remote: bool = False  # the relay driver runs on another machine and joins the router
 
 
 def load_profile(path: str | Path) -> BenchProfile:
@@ -87,16 +80,16 @@ def load_profile(path: str | Path) -> BenchProfile:
         return value
 
     profile = BenchProfile(
-        emulated=get("bench", "emulated", True, bool),
         connect=get("bus", "connect", "", str),
         listen=get("bus", "listen", "", str),
         px4_url=get("px4", "url", "", str),
         winch_port=get("winch", "port", "", str),
         winch_baud=get("winch", "baud", 57600, int),
         winch_id=get("winch", "id", 1, int),
-        winch_latency_timer_ms=float(get("winch", "latency_timer_ms", 16.0, (int, float))),
+        winch_latency_timer_ms=float(get("winch", "latency_timer_ms", 150.0, (int, float))),
         relay_pin=get("relay", "pin", 17, (int, str)),
         relay_pin_factory=get("relay", "pin_factory", "mock", str),
+        relay_remote=get("relay", "remote", False, bool),
     )
     for key in ("connect", "listen"):
         value = getattr(profile, key)
@@ -112,12 +105,18 @@ def load_profile(path: str | Path) -> BenchProfile:
         )
     if not 0 <= profile.winch_id <= 252:
         raise ProfileError(f"{path}: winch.id must be in 0..252, got {profile.winch_id}")
-    if not profile.emulated:
-        missing = [
-            name
-            for name, value in (("px4.url", profile.px4_url), ("winch.port", profile.winch_port))
-            if not value
-        ]
-        if missing:
-            raise ProfileError(f"{path}: a real-device profile needs {', '.join(missing)}")
     return profile
+
+
+def check_supported(profile: BenchProfile, where: str = "profile") -> None:
+    """ProfileError for the real devices the emulator cannot couple to yet (module docstring)."""
+    if profile.px4_url:
+        raise ProfileError(
+            f"{where}: px4.url: a real PX4 on the bench needs the HITL simulator link "
+            "(HIL_SENSOR / HIL_ACTUATOR_CONTROLS), which the emulator does not serve yet"
+        )
+    if profile.winch_port:
+        raise ProfileError(
+            f"{where}: winch.port: the emulator cannot yet take the cable length from a real "
+            "spool; leave the port out to use the emulated MX-64"
+        )

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from hil import __version__
-from hil.bench.profile import BenchProfile
+from hil.bench.profile import BenchProfile, check_supported
 from hil.bus import Bus, BusConfig, ClockSource, keys
 from hil.bus.config import free_tcp_port, loopback_endpoint
 from hil.scenario.loader import load_scenario, resolve_scenario_path
@@ -128,6 +128,7 @@ def run_bench(
     from hil.recording import read_flight
 
     opts = options or BenchOptions()
+    check_supported(opts.profile)
     say = progress or (lambda _msg: None)
     scenario_path = resolve_scenario_path(scenario_path)
     scenario = load_scenario(scenario_path)
@@ -197,14 +198,11 @@ def run_bench(
             emu_args += ["--faults", json.dumps(opts.faults)]
         if opts.mocap:
             emu_args += ["--mocap", json.dumps(opts.mocap)]
-        if profile.emulated:
-            say("starting the emulator")
-            procs["emulator"] = Process("emulator", emu_args, run_dir)
-            endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
-        else:
-            endpoints = {}
-        px4_url = profile.px4_url or endpoints.get("px4_url", "")
-        winch_port = profile.winch_port or endpoints.get("winch_port", "")
+        say("starting the emulator")
+        procs["emulator"] = Process("emulator", emu_args, run_dir)
+        endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
+        px4_url = endpoints["px4_url"]
+        winch_port = endpoints["winch_port"]
         driver_args = {
             "px4": ["--url", px4_url],
             "winch": [
@@ -222,6 +220,9 @@ def run_bench(
         }
         say("starting the drivers and the controller")
         for role in DRIVER_ROLES:
+            if role == "relay" and profile.relay_remote:
+                say("the relay driver is remote: waiting for it to join the router")
+                continue
             procs[role] = Process(role, [*common, *driver_args[role]], run_dir)
         procs["controller"] = Process("controller", [*common, "--controller", controller], run_dir)
         started = time.monotonic()

@@ -21,6 +21,7 @@ final descent).
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -97,8 +98,9 @@ def test_recording_reads_back_with_the_metrics_it_printed(bench_flight: dict[str
     assert bench_flight["recorder"]["dropped"] == 0
 
 
-def test_cli_json_shape(tmp_path: Path) -> None:
-    """``hil bench --json`` on a short flight: the documented keys, exit 0."""
+def test_cli_json_shape_and_live_viewer(tmp_path: Path) -> None:
+    """``hil bench --json --viewer`` on a short flight: the documented keys, exit 0, and the live
+    rerun stream (saved to a file through HIL_BENCH_RRD on a machine without a screen)."""
     scenario = tmp_path / "short.toml"
     text = Path("scenarios/exp2_landing.toml").read_text()
     text = text.replace("duration_s = 15.0", "duration_s = 2.0")
@@ -113,12 +115,14 @@ def test_cli_json_shape(tmp_path: Path) -> None:
             str(scenario),
             "--lockstep",
             "--json",
+            "--viewer",
             "--out",
             str(tmp_path / "short.mcap"),
         ],
         capture_output=True,
         text=True,
         timeout=180,
+        env={**os.environ, "HIL_BENCH_RRD": str(tmp_path / "live.rrd")},
     )
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
@@ -127,3 +131,4 @@ def test_cli_json_shape(tmp_path: Path) -> None:
     assert result["landing"]["released"] is False  # hovering high above the platform
     assert {"e_x_rms", "theta_x_max_deg"} <= set(result["metrics"])
     assert Path(result["log"]).exists()
+    assert (tmp_path / "live.rrd").stat().st_size > 10_000  # 2 s of 3-D scene and series

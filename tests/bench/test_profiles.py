@@ -1,0 +1,103 @@
+"""Hardware profiles: the bundled ones load, bad ones fail with one line naming file and key,
+and a relay driver on "another machine" joins the run's router by the profile's endpoint."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hil.bench import BenchOptions, ProfileError, load_profile, run_bench
+from hil.bus.config import free_tcp_port, loopback_endpoint
+
+
+def test_bundled_profiles_load() -> None:
+    emulated = load_profile("scenarios/bench/emulated.toml")
+    assert emulated.relay_pin_factory == "mock" and not emulated.relay_remote
+    lab = load_profile("scenarios/bench/lab_example.toml")
+    assert lab.relay_remote and lab.relay_pin_factory == "lgpio"
+    assert lab.listen == "tcp/0.0.0.0:7447"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[relay]\npins = 17\n", "unknown key relay.pins"),
+        ("[gpio]\npin = 17\n", "unknown section [gpio]"),
+        ("[relay]\npin_factory = 'wiringpi'\n", "relay.pin_factory must be one of"),
+        ("[winch]\nid = 'one'\n", "winch.id must be"),
+        ("[bus]\nlisten = 'localhost:7447'\n", "bus.listen"),
+        ("[relay\n", "not valid TOML"),
+    ],
+)
+def test_bad_profiles_name_the_file_and_key(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ProfileError) as info:
+        load_profile(path)
+    assert str(path) in str(info.value) and message in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("[px4]\nurl = '/dev/ttyACM0'\n", "px4.url"),
+        ("[winch]\nport = '/dev/ttyUSB0'\n", "winch.port"),
+    ],
+)
+def test_cli_refuses_what_the_emulator_cannot_couple_to(
+    tmp_path: Path, text: str, key: str
+) -> None:
+    path = tmp_path / "real.toml"
+    path.write_text(text)
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli", "bench", "exp2_landing", "--profile", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_remote_relay_joins_the_router(tmp_path: Path) -> None:
+    """The profile's listen endpoint lets a relay driver started elsewhere join; the run waits
+    for it, flies, and the relay keeps the payload when it leaves."""
+    listen = loopback_endpoint(free_tcp_port())
+    profile = tmp_path / "remote.toml"
+    profile.write_text(f"[bus]\nlisten = '{listen}'\n[relay]\nremote = true\n")
+    scenario = tmp_path / "hover.toml"
+    text = Path("scenarios/exp2_landing.toml").read_text()
+    text = text.replace("duration_s = 15.0", "duration_s = 2.0")
+    scenario.write_text(text.replace("pd = [1.8, 3.0, 1.2, 0.9]", "pd = [0.0, 0.0, 1.8, 0.7]"))
+
+    log = (tmp_path / "relay.log").open("wb")
+    relay = None
+    try:
+        options = BenchOptions(
+            lockstep=False, out=tmp_path / "f.mcap", profile=load_profile(profile)
+        )
+
+        def start_remote_relay(_bus: object) -> None:
+            nonlocal relay
+            relay = subprocess.Popen(
+                [sys.executable, "-m", "hil.bench.nodes", "relay", "--connect", listen],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+
+        result = run_bench(scenario, options, on_bus=start_remote_relay)
+        assert result["status"] == "complete", result["reason"]
+        assert "relay" not in result["exit_codes"]  # not the runner's to start or stop
+        assert result["relay"]["energized"] is True
+    finally:
+        if relay is not None:
+            relay.terminate()
+            relay.wait(10)
+        log.close()
+    time.sleep(0.1)
+    assert relay is not None and relay.returncode == 0, (tmp_path / "relay.log").read_text()
