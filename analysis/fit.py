@@ -57,7 +57,8 @@ repeated noise draws.
 
 Identifiability: a coefficient is "excited" when the RMS of the speed that multiplies it (the
 axis velocity for ``d_x``..``d_l``, the payload speed for ``d_p``, i.e. the norm of its regressor
-column) reaches ``MIN_EXCITATION_SPEED``. Below it the drag force is under ~0.01 N for
+column) reaches ``MIN_EXCITATION_SPEED``, and the record holds at least ``MIN_BLOCKS`` bootstrap
+blocks of usable samples. Below it the drag force is under ~0.01 N for
 coefficients of order 0.5 N s/m, which is less than the force noise of differentiated
 motion-capture data: the estimate is flagged and not written into the returned ``params`` (the
 model's value is kept there). The condition number of the regressor as the estimator weights
@@ -94,6 +95,7 @@ IRLS_RTOL = 1e-7  # relative change of theta that ends the iteration
 DEFAULT_BOOTSTRAP = 400  # bootstrap replicates
 BLOCK_S = 1.0  # bootstrap / covariance block length (s)
 MIN_EXCITATION_SPEED = 0.02  # m/s: RMS speed below which a coefficient is "not excited"
+MIN_BLOCKS = 10  # fewer usable samples than this many bootstrap blocks: nothing is "excited"
 END_STOP_MARGIN_M = 1e-3  # samples with l this close to l_min or l_max are dropped
 GAP_FACTOR = 1.5  # a sample interval over this many nominal intervals starts a new run
 INSTRUMENT_LAG_WINDOWS = 1.25  # instrument lag in filter windows (> 1: no shared noise)
@@ -653,6 +655,11 @@ def fit_resistance(
     speed[4] = math.sqrt(float(np.mean(np.sum(Y[:, 0:3, 4] ** 2, axis=1))))
     excitation = {k: float(speed[i]) for i, k in enumerate(COEFFICIENTS)}
     excited = {k: excitation[k] >= MIN_EXCITATION_SPEED for k in COEFFICIENTS}
+    if n < MIN_BLOCKS * block:
+        # Too short a record to tell noise from drag (and to resample blocks of): a fragmented
+        # log, e.g. 100 Hz rows of a noisy flight broken by slack-cable spells, once gave 67
+        # samples, d_x 37 % off and zero-width intervals. Nothing counts as excited then.
+        excited = dict.fromkeys(COEFFICIENTS, False)
     G, _, _ = _moments(Y, Y, b, w)
     c = np.sqrt(np.diag(G))
     condition = math.inf
@@ -684,6 +691,7 @@ def fit_resistance(
         "bootstrap": bootstrap,
         "block_s": block_s,
         "min_excitation_speed": MIN_EXCITATION_SPEED,
+        "min_samples_for_excitation": MIN_BLOCKS * block,
         "wind": None if wind is None else list(wind),
     }
     return FitResult(

@@ -355,6 +355,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
         print(f"  {key}  {result[key]:8.4f}  [{lo:8.4f}, {hi:8.4f}] N s/m{flag}")
     if "condition_number" in result:
         print(f"  condition number {result['condition_number']:.3g}")
+    need = result.get("settings", {}).get("min_samples_for_excitation")
+    if need is not None and result.get("n_samples", need) < need:
+        print(
+            f"  only {result['n_samples']} usable samples (at least {need} needed to call an axis "
+            "excited): record at the mocap rate or higher, with the cable taut"
+        )
     return 0
 
 

@@ -288,3 +288,16 @@ def test_missing_columns_are_named() -> None:
         fit_resistance(frame.drop("f_l"), sc.model)
     with pytest.raises(FitError, match="x_p"):
         fit_resistance(frame.drop([*MEASUREMENT_COLUMNS, "x_p"]), sc.model)
+
+
+def test_fragmented_short_record_calls_nothing_excited() -> None:
+    """100 Hz rows of a noisy flight (``hil sim --sensor``) leave few usable samples: nothing may
+    be reported as excited from them, however fast the axes move."""
+    sc = load_scenario("exp1_t1")
+    sc = replace(sc, sensor=replace(sc.sensor, enabled=True))
+    result = simulate(sc)
+    frame = pl.DataFrame(result.columns)
+    res = fit_resistance(frame, sc.plant)
+    assert res.n_samples < res.settings["min_samples_for_excitation"]
+    assert res.not_excited == list(COEFFICIENTS)
+    assert res.params.d_alpha == sc.plant.d_alpha  # the model's values are kept
