@@ -89,6 +89,7 @@ class BenchController:
         self._last_ref = np.zeros(12)
         self._pending_release: tuple[float, np.ndarray, np.ndarray, Any] | None = None
         self.tick_cost_ns: list[int] = []  # wall time from frame to commands out
+        self.frame_age_ns: list[int] = []  # real time: publication of the frame to its tick
         self._warm_up()
         self.flying = False  # set by the emulator's flight_start event
 
@@ -160,6 +161,8 @@ class BenchController:
             return
         self.ticks += 1
         started = time.perf_counter_ns()
+        if not self.lockstep:  # bus time is the wall clock: the frame's age on arrival
+            self.frame_age_ns.append(time.time_ns() - t_ns)
         if frame is not None and "quadrotor" in frame and "payload" in frame:
             self.frames_used += 1
             out = self._control(t, frame)

@@ -145,6 +145,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
     status_cls = message_class(keys.PX4_STATUS)
     reported: set[str] = set()
     commands = [0]
+    ages: list[int] = []  # real time: frame publication to this command's arrival
 
     def publish_status(t_ns: int) -> None:
         v = driver.vehicle
@@ -170,9 +171,12 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
         values = msgs.fixed_values(received.msg)
         t_ns = msgs.stamp_ns(received.msg)
         commands[0] += 1
+        if not args.lockstep:
+            ages.append(time.time_ns() - t_ns)
         if driver.state is DriverState.ACTIVE:
             driver.write(float(values[0]), values[1:4], stamp_ms=t_ns // 1_000_000, send_now=True)
-        publish_status(t_ns)
+        if args.lockstep:  # the emulator waits for this answer; in real time 10 Hz is enough
+            publish_status(t_ns)
 
     try:
         driver.configure()
@@ -362,6 +366,13 @@ def run_controller(args: argparse.Namespace, stop: Stop) -> int:
             stop.wait(0.02)
     finally:
         cost = np.asarray(node.tick_cost_ns) / 1e3
+        age = np.asarray(node.frame_age_ns) / 1e3
+        if age.size:
+            log(
+                "controller",
+                f"frame age at its tick p50 {np.percentile(age, 50):.0f} us, "
+                f"p99 {np.percentile(age, 99):.0f} us",
+            )
         if cost.size:
             log(
                 "controller",
