@@ -17,6 +17,10 @@ Safe reactions (documented in the README's bench section):
 * the vehicle leaves offboard by itself (failsafe) or its link is lost (px4 driver): reported on
   ``hil/state/px4`` and as an event; the controller aborts.
 * geofence or swing limit broken (controller): abort as above.
+
+Environment: ``HIL_DEBUG=1`` prints a failing node's traceback into its log;
+``HIL_PROFILE=FILE`` writes a cProfile of the emulator's flight loop to FILE;
+``HIL_BENCH_PREFLIGHT_S`` bounds the emulator's wait for the drivers (default 60 s).
 """
 
 from __future__ import annotations
