@@ -193,7 +193,7 @@ class Px4Driver(Driver):
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._cond = threading.Condition()  # guards everything below; notified on input
-        self._send_lock = threading.Lock()
+        self._send_lock = threading.RLock()  # also orders the stream against write(send_now)
         self._t0 = time.monotonic()
         self._vehicle = Px4VehicleState()
         self._hb_time: float | None = None
@@ -578,6 +578,12 @@ class Px4Driver(Driver):
         )
 
     def _stream_once(self, now: float) -> None:
+        # Read and send under one lock: otherwise the stream thread could read a set-point, lose
+        # the race to a write(send_now) of a newer one, and send the older one last.
+        with self._send_lock:
+            self._stream_once_locked(now)
+
+    def _stream_once_locked(self, now: float) -> None:
         timeout = self.config.setpoint_timeout_s
         with self._cond:
             fresh = self._activating or timeout is None or now - self._setpoint_time <= timeout
