@@ -92,6 +92,29 @@ def run_sim(
     return summary
 
 
+def _print_metrics_and_landing(m: dict[str, float], land: dict[str, Any] | None) -> None:
+    """The Table II/III lines and the landing line shared by ``hil sim`` and ``hil bench``."""
+    if "theta_x_max_deg" in m:
+        print(
+            f"  swing (II)     max {m['theta_x_max_deg']:.3f} / {m['theta_y_max_deg']:.3f} deg, "
+            f"RMS {m['theta_x_rms_deg']:.3f} / {m['theta_y_rms_deg']:.3f} deg (theta_x / theta_y)"
+        )
+    if "e_x_max" in m:
+        mx = " ".join(f"{m[f'e_{a}_max']:.4f}" for a in "xyzl")
+        rms = " ".join(f"{m[f'e_{a}_rms']:.4f}" for a in "xyzl")
+        print(f"  errors (III)   max {mx} m, RMS {rms} m (x y z l)")
+    if land is None:
+        return
+    if land.get("landed_on_platform"):
+        off = land["offset"]
+        print(
+            f"  landing        on the platform, offset ({off[0]:+.3f}, {off[1]:+.3f}) m, "
+            f"touchdown speed {land['touchdown_speed']:.2f} m/s"
+        )
+    else:
+        print(f"  landing        released: {land['released']}, on platform: no")
+
+
 def _print_sim_summary(summary: dict[str, Any]) -> None:
     m = summary["metrics"]
     fe = summary["final_error"]
@@ -101,25 +124,7 @@ def _print_sim_summary(summary: dict[str, Any]) -> None:
     )
     print(f"  recording      {summary['log']}")
     print(f"  final error    x {fe[0]:+.4f}  y {fe[1]:+.4f}  z {fe[2]:+.4f}  l {fe[3]:+.4f} m")
-    if "theta_x_max_deg" in m:
-        print(
-            f"  swing (II)     max {m['theta_x_max_deg']:.3f} / {m['theta_y_max_deg']:.3f} deg, "
-            f"RMS {m['theta_x_rms_deg']:.3f} / {m['theta_y_rms_deg']:.3f} deg (theta_x / theta_y)"
-        )
-    if "e_x_max" in m:
-        mx = " ".join(f"{m[f'e_{a}_max']:.4f}" for a in "xyzl")
-        rms = " ".join(f"{m[f'e_{a}_rms']:.4f}" for a in "xyzl")
-        print(f"  errors (III)   max {mx} m, RMS {rms} m (x y z l)")
-    if "landing" in summary:
-        land = summary["landing"]
-        if land.get("landed_on_platform"):
-            off = land["offset"]
-            print(
-                f"  landing        on the platform, offset ({off[0]:+.3f}, {off[1]:+.3f}) m, "
-                f"touchdown speed {land['touchdown_speed']:.2f} m/s"
-            )
-        else:
-            print(f"  landing        released: {land['released']}, on platform: no")
+    _print_metrics_and_landing(m, summary.get("landing"))
 
 
 def _print_bench_summary(result: dict[str, Any]) -> None:
@@ -129,25 +134,8 @@ def _print_bench_summary(result: dict[str, Any]) -> None:
     )
     print(f"  recording      {result['log']}")
     print(f"  process logs   {result['run_dir']}")
-    m = result["metrics"]
-    if "theta_x_max_deg" in m:
-        print(
-            f"  swing (II)     max {m['theta_x_max_deg']:.3f} / {m['theta_y_max_deg']:.3f} deg, "
-            f"RMS {m['theta_x_rms_deg']:.3f} / {m['theta_y_rms_deg']:.3f} deg (theta_x / theta_y)"
-        )
-    if "e_x_max" in m:
-        mx = " ".join(f"{m[f'e_{a}_max']:.4f}" for a in "xyzl")
-        rms = " ".join(f"{m[f'e_{a}_rms']:.4f}" for a in "xyzl")
-        print(f"  errors (III)   max {mx} m, RMS {rms} m (x y z l)")
     land = result["landing"]
-    if land["landed_on_platform"]:
-        off = land["offset"]
-        print(
-            f"  landing        on the platform, offset ({off[0]:+.3f}, {off[1]:+.3f}) m, "
-            f"touchdown speed {land['touchdown_speed']:.2f} m/s"
-        )
-    elif land["released"]:
-        print("  landing        released, not on the platform")
+    _print_metrics_and_landing(result["metrics"], land if land["released"] else None)
     if "timing" in result:
         tm = result["timing"]
         print(
