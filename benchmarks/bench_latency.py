@@ -59,13 +59,16 @@ def main() -> None:
     )
     print(
         f"  1 kHz plant steps more than one period late: {timing['deadline_miss_ratio']:.3%}"
-        f" of {timing['steps']:.0f} (target <= 0.1 %)"
+        f" of {timing['steps']:.0f} (target <= 0.1 %), in {timing['stalls']:.0f} runs;"
+        f" start lateness p99 {timing['lateness_p99_ms']:.2f} ms,"
+        f" max {timing['lateness_max_ms']:.2f} ms"
     )
     print(
         f"  plant step cost: mean {timing['step_cost_mean_us']:.0f} us,"
         f" p99 {timing['step_cost_p99_us']:.0f} us"
     )
     print(f"  schedulers: {', '.join(schedulers) or 'default'}")
+    print(f"  idle CPUs: {timing.get('cpu_wakeup', 'default')}")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ import contextlib
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -182,6 +183,8 @@ class PlatformDriver(Driver):
         self.last_error_xy = np.full(2, np.nan)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        # called after each accepted pose (e.g. to step on every frame, as the bench does)
+        self.on_pose: Callable[[PlatformPose], None] | None = None
 
     # lifecycle ---------------------------------------------------------------------------
     def _on_configure(self) -> None:
@@ -222,12 +225,20 @@ class PlatformDriver(Driver):
             if self._pose is not None and t_ns < self._pose.t_ns:
                 return  # out of order: keep the newer pose
             v = self._velocity.update(t_ns, position[0:2]).copy()
-            self._pose = PlatformPose(t_ns, position, msgs.yaw_of_q_wxyz(q), v, received.mono_ns)
+            pose = PlatformPose(t_ns, position, msgs.yaw_of_q_wxyz(q), v, received.mono_ns)
+            self._pose = pose
+        if self.on_pose is not None:
+            self.on_pose(pose)
 
     @property
     def pose(self) -> PlatformPose | None:
         with self._lock:
             return self._pose
+
+    @property
+    def subscription(self) -> Subscription | None:
+        """The mocap subscription (its counters say what arrived), once configured."""
+        return self._sub
 
     def pose_age_s(self) -> float:
         pose = self.pose

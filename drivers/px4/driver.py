@@ -415,16 +415,22 @@ class Px4Driver(Driver):
         return status
 
     def _check(self) -> CycleStatus:
-        """Turn what the link thread saw into a fault (in the caller's thread)."""
-        v = self.vehicle
+        """Turn what the link thread saw into a fault (in the caller's thread).
+
+        Runs on every write: it reads the link's state directly, not the :attr:`vehicle`
+        snapshot (whose stream-rate window costs tens of microseconds).
+        """
         with self._cond:
             link_error = self._link_error
+            v = self._vehicle
+            hb_time = self._hb_time
+        age = math.inf if hb_time is None else time.monotonic() - hb_time
         if link_error is not None and self.state is not DriverState.ERROR:
             self._fail(f"link: {link_error}")
             return CycleStatus.FAULT
-        if not v.connected and self.state is not DriverState.UNCONFIGURED:
+        if age >= self.config.link_timeout_s and self.state is not DriverState.UNCONFIGURED:
             if self.state is DriverState.ACTIVE:
-                self._fail(f"link lost: no HEARTBEAT for {v.heartbeat_age_s:.1f} s")
+                self._fail(f"link lost: no HEARTBEAT for {age:.1f} s")
             return CycleStatus.TIMEOUT
         if v.offboard_lost and self.state is DriverState.ACTIVE:
             reason = " (failsafe)" if v.failsafe else ""

@@ -16,6 +16,7 @@ the reference and the adaptive estimates, all stamped with the frame's bus time.
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from typing import Any
@@ -88,6 +89,8 @@ class BenchController:
         self._last_clock_mono = time.monotonic()
         self._last_ref = np.zeros(12)
         self._pending_release: tuple[float, np.ndarray, np.ndarray, Any] | None = None
+        self._deferred: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.wake = threading.Event()  # set when a tick left something in _deferred
         self.tick_cost_ns: list[int] = []  # wall time from frame to commands out
         self.frame_age_ns: list[int] = []  # real time: publication of the frame to its tick
         self._warm_up()
@@ -103,6 +106,9 @@ class BenchController:
 
     def start(self) -> None:
         bus = self.bus
+        bus.declare_publishers(
+            keys.CMD_PX4, keys.CMD_WINCH, keys.CTRL_REFERENCE, keys.CTRL_ESTIMATES, keys.EVENTS
+        )
         bus.subscribe(keys.STATE_RELAY)
         bus.subscribe(keys.EVENTS, self._on_event)
         for key in (keys.MOCAP_QUADROTOR, keys.MOCAP_PAYLOAD, keys.MOCAP_PLATFORM):
@@ -274,10 +280,27 @@ class BenchController:
         bus = self.bus
         bus.publish(keys.CMD_PX4, msgs.fixed(keys.CONTROL_INPUT, t_ns, out[0:8]))
         bus.publish(keys.CMD_WINCH, msgs.joint_state(t_ns, ["winch"], effort=[float(out[4])]))
-        bus.publish(keys.CTRL_REFERENCE, msgs.fixed(keys.REFERENCE, t_ns, self._last_ref))
-        bus.publish(
-            keys.CTRL_ESTIMATES, msgs.fixed(keys.ADAPTIVE_ESTIMATES, t_ns, self.ctrl.state[0:8])
+        # What only the recorder reads goes out after the commands: in real time from the
+        # node's main thread (below the bus threads), so that it does not delay them.
+        for_recorder = (
+            (keys.CTRL_REFERENCE, msgs.fixed(keys.REFERENCE, t_ns, self._last_ref)),
+            (keys.CTRL_ESTIMATES, msgs.fixed(keys.ADAPTIVE_ESTIMATES, t_ns, self.ctrl.state[0:8])),
         )
+        for item in for_recorder:
+            self._deferred.put(item)
+        if self.lockstep:
+            self.flush_deferred()
+        else:
+            self.wake.set()
+
+    def flush_deferred(self) -> None:
+        """Publish what the ticks left for the recorder (the reference and the estimates)."""
+        while True:
+            try:
+                key, msg = self._deferred.get_nowait()
+            except queue.Empty:
+                return
+            self.bus.publish(key, msg)
 
     def watch(self) -> None:
         """Called at ~50 Hz: before the flight, stream the hover command (the drivers activate

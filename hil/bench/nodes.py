@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from hil.bench.realtime import freeze_heap, set_realtime_priority, threads_started_above
 from hil.bus import Bus, BusConfig, ClockSource, HeartbeatPublisher, Received, keys, msgs
 from hil.bus.codec import message_class
 
@@ -63,6 +64,25 @@ class Stop:
 
     def wait(self, seconds: float) -> bool:
         return self.event.wait(seconds)
+
+
+class FlightStarted:
+    """True once the emulator's ``flight_start`` event has arrived.
+
+    Before it, a driver that went to its safe state for lack of input (a start-up that kept the
+    CPUs busy for half a second) may resume when the input comes back; after it, never.
+    """
+
+    def __init__(self, bus: Bus) -> None:
+        self.started = False
+        bus.subscribe(keys.EVENTS, self._on_event)
+
+    def _on_event(self, received: Received) -> None:
+        if received.msg.kind == "flight_start":
+            self.started = True
+
+    def __bool__(self) -> bool:
+        return self.started
 
 
 def log(role: str, text: str) -> None:
@@ -89,7 +109,8 @@ def open_bus(args: argparse.Namespace, role: str, clock_master: bool = False) ->
         clock=clock,
         clock_master=clock_master and args.lockstep,
     )
-    return Bus(config).open()
+    with threads_started_above():  # the bus's I/O threads above this process's loop
+        return Bus(config).open()
 
 
 def load(args: argparse.Namespace) -> Any:
@@ -113,6 +134,7 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
     try:
         Path(args.ready_file).write_text(json.dumps(emu.endpoints()))
         emu.preflight(timeout_s=float(os.environ.get("HIL_BENCH_PREFLIGHT_S", "60")))
+        freeze_heap()
         if os.environ.get("HIL_PROFILE"):
             import cProfile
 
@@ -187,6 +209,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
         log("px4", f"configured: {driver.vehicle.summary()}")
         driver.activate()
         log("px4", f"active: {driver.vehicle.summary()}")
+        freeze_heap()
         bus.subscribe(keys.CMD_PX4, on_command)
         while not stop:
             driver.read()
@@ -217,7 +240,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
 
 
 def run_winch(args: argparse.Namespace, stop: Stop) -> int:
-    from drivers.base import CycleStatus, DriverState
+    from drivers.base import CycleStatus, DriverError, DriverState
     from drivers.dynamixel.winch import DynamixelWinch, WinchConfig
     from hil.sim.simulator import start_state
 
@@ -241,6 +264,8 @@ def run_winch(args: argparse.Namespace, stop: Stop) -> int:
         log("winch", f"configured on {args.port}")
         winch.activate()
         log("winch", "active")
+        freeze_heap()
+        flight = FlightStarted(bus)
         bus.subscribe(keys.CMD_WINCH, inbox.put)
         last_cmd: float | None = None  # the watchdog starts with the first command
         while not stop:
@@ -256,6 +281,13 @@ def run_winch(args: argparse.Namespace, stop: Stop) -> int:
                     winch.deactivate()
                 continue
             last_cmd = time.monotonic()
+            if winch.state is DriverState.INACTIVE and not flight:
+                # held before the flight (a busy start-up): commands again, so resume
+                try:
+                    winch.activate()
+                    log("winch", "commands again before the flight: active again")
+                except DriverError as exc:
+                    publish_event(bus, "winch_fault", str(exc))
             t_ns = msgs.stamp_ns(received.msg)
             status = CycleStatus.REJECTED
             if winch.state is DriverState.ACTIVE:
@@ -311,6 +343,9 @@ def run_relay(args: argparse.Namespace, stop: Stop) -> int:
     return 0
 
 
+PLATFORM_POSE_WAIT_S = 30.0  # the platform driver's wait for its first mocap pose
+
+
 def run_platform(args: argparse.Namespace, stop: Stop) -> int:
     from drivers.base import DriverState
     from drivers.platform.driver import PlatformDriver, PlatformDriverConfig
@@ -329,19 +364,30 @@ def run_platform(args: argparse.Namespace, stop: Stop) -> int:
         if received.msg.kind == "flight_start":
             driver.t0_ns = msgs.stamp_ns(received.msg)
 
-    def on_mocap(received: Received) -> None:
-        driver.on_mocap(received)
+    def on_pose(pose: Any) -> None:  # one cycle per frame
         if driver.state is DriverState.ACTIVE:
-            driver.step(msgs.stamp_ns(received.msg))
+            driver.step(pose.t_ns)
 
     try:
         driver.configure()
         bus.subscribe(keys.EVENTS, on_event)
-        deadline = time.monotonic() + 30.0
-        while driver.pose_age_s() > driver.config.mocap_timeout_s and time.monotonic() < deadline:
+        started = time.monotonic()
+        reported_wait = False
+        while driver.pose_age_s() > driver.config.mocap_timeout_s and not stop:
+            waited = time.monotonic() - started
+            if waited > PLATFORM_POSE_WAIT_S:
+                break  # activate() says what is missing
+            if waited > 5.0 and not reported_wait:
+                reported_wait = True
+                sub = driver.subscription
+                counts = "none" if sub is None else f"{sub.delivered} delivered"
+                log("platform", f"no pose on {keys.MOCAP_PLATFORM} after {waited:.0f} s ({counts})")
             stop.wait(0.02)
+        log("platform", f"first pose after {time.monotonic() - started:.2f} s")
         driver.activate()
-        bus.subscribe(keys.MOCAP_PLATFORM, on_mocap)
+        freeze_heap()
+        flight = FlightStarted(bus)
+        driver.on_pose = on_pose
         while not stop:
             stop.wait(0.05)
             pose = driver.pose
@@ -349,6 +395,10 @@ def run_platform(args: argparse.Namespace, stop: Stop) -> int:
             if driver.state is DriverState.ACTIVE and silent_s > COMMAND_TIMEOUT_S:
                 publish_event(bus, "platform_stop", f"no platform pose for {silent_s:.1f} s: stop")
                 driver.deactivate()  # zero speed, repeated
+            elif driver.state is DriverState.INACTIVE and not flight and silent_s < 0.1:
+                # stopped before the flight (a busy start-up): poses again, so resume
+                driver.activate()
+                log("platform", "poses again before the flight: active again")
     finally:
         driver.close()
         beat.stop()
@@ -365,9 +415,15 @@ def run_controller(args: argparse.Namespace, stop: Stop) -> int:
     beat = HeartbeatPublisher(bus, "controller", state=lambda: node.state).start()
     try:
         node.start()
+        freeze_heap()
+        next_watch = time.monotonic()
         while not stop and not node.finished:
-            node.watch()
-            stop.wait(0.02)
+            if time.monotonic() >= next_watch:
+                node.watch()
+                next_watch = time.monotonic() + 0.02
+            node.wake.wait(max(0.0, next_watch - time.monotonic()))
+            node.wake.clear()  # before the flush: a tick after it wakes the next wait
+            node.flush_deferred()
     finally:
         cost = np.asarray(node.tick_cost_ns) / 1e3
         age = np.asarray(node.frame_age_ns) / 1e3
@@ -383,6 +439,7 @@ def run_controller(args: argparse.Namespace, stop: Stop) -> int:
                 f"ticks {node.ticks}, frames used {node.frames_used}, tick cost "
                 f"p50 {np.percentile(cost, 50):.0f} us, p99 {np.percentile(cost, 99):.0f} us",
             )
+        node.flush_deferred()
         node.close()
         beat.stop()
         bus.close()
@@ -439,30 +496,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--pin", default="17")
     p.add_argument("--pin-factory", default="mock")
     return p
-
-
-# Real-time priorities (SCHED_FIFO) of the processes on the latency path in real-time runs, as a
-# HIL bench on a PREEMPT_RT kernel would run them; every one of them sleeps between its cycles.
-RT_PRIORITY = {
-    "emulator": 60,  # the 1 kHz plant
-    "router": 55,
-    "controller": 50,
-    "px4": 50,
-    "winch": 40,
-    "platform": 40,
-}
-
-
-def set_realtime_priority(role: str) -> str:
-    """SCHED_FIFO for ``role`` if the OS lets us; returns what the process runs with."""
-    prio = RT_PRIORITY.get(role)
-    if prio is None or not hasattr(os, "sched_setscheduler"):
-        return "SCHED_OTHER"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-    except OSError as exc:
-        return f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})"
-    return f"SCHED_FIFO {prio}"
 
 
 def main(argv: list[str] | None = None) -> int:

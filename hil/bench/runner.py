@@ -25,6 +25,7 @@ from typing import Any
 
 from hil import __version__
 from hil.bench.profile import BenchProfile, check_supported
+from hil.bench.realtime import cpu_wakeup_latency, pinned_for_run
 from hil.bus import Bus, BusConfig, ClockSource, keys
 from hil.bus.config import free_tcp_port, loopback_endpoint
 from hil.scenario.loader import load_scenario, resolve_scenario_path
@@ -149,6 +150,11 @@ def run_bench(
 
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # before this process's first session
     run_dir.mkdir(parents=True, exist_ok=True)
+    held = contextlib.ExitStack()  # the real-time run's PM QoS request, released at the end
+    cpu_wakeup = "default"
+    if not opts.lockstep and opts.realtime_priority:
+        cpu_wakeup = held.enter_context(cpu_wakeup_latency())
+        held.enter_context(pinned_for_run())  # off the emulator's CPU (realtime.cpu_plan)
     router: Process | None = None
     if profile.connect:
         endpoint = profile.connect
@@ -282,6 +288,7 @@ def run_bench(
         bus.close()
         if router is not None:
             router.stop()
+        held.close()
     result: dict[str, Any] = {
         "status": status,
         "reason": reason,
@@ -305,7 +312,7 @@ def run_bench(
     if log_path.exists() and recorder.writer is not None:
         result["metrics"] = flight_metrics(read_flight(log_path).frame)
     if not opts.lockstep and "timing" in summary:
-        result["timing"] = summary["timing"]
+        result["timing"] = {**summary["timing"], "cpu_wakeup": cpu_wakeup}
     return result
 
 

@@ -243,12 +243,22 @@ class Bus:
                 f"(lost at bus time {self.lost_at_ns} ns); {key} not sent. "
                 "Zenoh keeps trying to reconnect."
             )
+        self._publisher(session, key).put(payload)
+
+    def declare_publishers(self, *keys_: str) -> None:
+        """Declare the publishers of ``keys_`` now (a first put on a key declares it, which
+        takes milliseconds: a real-time loop declares its keys before it starts)."""
+        session = self._require()
+        for key in keys_:
+            self._publisher(session, key)
+
+    def _publisher(self, session: zenoh.Session, key: str) -> Any:
         with self._lock:
             publisher = self._publishers.get(key)
             if publisher is None:
                 publisher = session.declare_publisher(key, express=self.config.express)
                 self._publishers[key] = publisher
-        publisher.put(payload)
+        return publisher
 
     # subscribe ---------------------------------------------------------------------------
     def subscribe(

@@ -54,6 +54,10 @@ NS_PER_S = 1_000_000_000
 RELAY_PIN = 17
 WINCH_SUBSTEPS = 4
 LOCKSTEP_T0_NS = NS_PER_S  # bus time of flight t = 0 in lockstep runs
+# The truth (for the recorder) goes out this many steps after the frame it belongs to, so that
+# it does not queue in front of the frame on its way to the controller.
+TRUTH_DELAY_STEPS = 2
+SPIN_S = 0.0003
 
 
 @dataclass(frozen=True)
@@ -99,10 +103,15 @@ class Timing:
     steps: int = 0
     misses: int = 0  # steps that started more than one period after their deadline
     step_cost_ns: list[int] = field(default_factory=list)  # CPU of each plant step (wall)
+    lateness_ns: list[int] = field(default_factory=list)  # start of each step after its deadline
 
     def summary(self) -> dict[str, float]:
         lat = np.asarray(self.latencies_s) * 1e3
         cost = np.asarray(self.step_cost_ns) / 1e3
+        late = np.asarray(self.lateness_ns) / 1e6
+        missed = late > 1.0
+        # a stall shows as a run of consecutive misses: count the runs
+        stalls = int(np.count_nonzero(missed[1:] & ~missed[:-1]) + (missed[:1].sum()))
         pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: math.nan)
         return {
             "latency_p50_ms": pct(50),
@@ -113,6 +122,9 @@ class Timing:
             "deadline_miss_ratio": self.misses / self.steps if self.steps else math.nan,
             "step_cost_mean_us": float(np.mean(cost)) if cost.size else math.nan,
             "step_cost_p99_us": float(np.percentile(cost, 99)) if cost.size else math.nan,
+            "lateness_p99_ms": float(np.percentile(late, 99)) if late.size else math.nan,
+            "lateness_max_ms": float(late.max()) if late.size else math.nan,
+            "stalls": float(stalls),
         }
 
 
@@ -186,6 +198,7 @@ class PlantEmulator:
 
         self._captures: deque[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = deque()
         self._plat_captures: deque[np.ndarray | None] = deque()
+        self._truth: deque[tuple[int, str, object]] = deque()  # (due step, key, message)
         self._preflight_end = 0.0
         self._idle_s = 0.0
         self._frame_mono: dict[int, int] = {}  # stamp (ms) -> monotonic ns of publication
@@ -283,6 +296,18 @@ class PlantEmulator:
     def preflight(self, timeout_s: float = 60.0) -> None:
         """Hold the plant while the drivers come up; return when every ``ready`` one is active."""
         self.warm_up()
+        self.bus.declare_publishers(
+            keys.MOCAP_QUADROTOR,
+            keys.MOCAP_PAYLOAD,
+            keys.MOCAP_PLATFORM,
+            keys.TRUTH_STATE,
+            keys.TRUTH_PLATFORM,
+            keys.EVENTS,
+        )
+        # The first sample on a key costs milliseconds (Zenoh computes its route): send the
+        # held start state once now, not in the flight's first steps.
+        self._publish_truth(self.bus.now_ns())
+        self._flush_truth(everything=True)
         start = time.monotonic()
         next_frame = start
         while True:
@@ -322,6 +347,7 @@ class PlantEmulator:
             self._run_lockstep()
         else:
             self._run_realtime()
+        self._flush_truth(everything=True)
         if not self.done:
             self.done = True
             self.status = "complete"
@@ -357,10 +383,14 @@ class PlantEmulator:
             k = self.step_index
             due = start + k * period_ns
             now = time.monotonic_ns()
+            # Sleep in select() until SPIN_S before the step is due, then poll without
+            # blocking: a wake-up from select() on a virtual machine comes late by up to
+            # milliseconds, a spinning loop is on time.
             while now < due:
-                self.poll_devices((due - now) / NS_PER_S)
+                self.poll_devices(max(0.0, (due - now) / NS_PER_S - SPIN_S))
                 now = time.monotonic_ns()
             self.timing.steps += 1
+            self.timing.lateness_ns.append(now - due)
             if now - due > period_ns:
                 self.timing.misses += 1
             if k % self.steps_per_frame == 0:
@@ -419,6 +449,7 @@ class PlantEmulator:
         )
 
     def _physics_step(self) -> None:
+        self._flush_truth()
         t = self.t
         self._apply_faults(t)
         f, tau = self.px4.step(self._vehicle_time(), self.x, receive=False)
@@ -552,7 +583,7 @@ class PlantEmulator:
         if len(self._frame_mono) > 1000:
             self._frame_mono.pop(next(iter(self._frame_mono)))
         self._publish_bodies(t_ns, quad, pay, q_wxyz, plat_frame, yaw)
-        self._publish_truth(t_ns)  # after the bodies: the controller's inputs go out first
+        self._publish_truth(t_ns)  # goes out TRUTH_DELAY_STEPS later
         self.frames_sent += 1
         return True
 
@@ -582,12 +613,20 @@ class PlantEmulator:
         if self.x[PAYLOAD_MODE] != 0.0:
             row[3:6] = math.nan  # no cable geometry once released
             row[9:12] = math.nan
-        self.bus.publish(keys.TRUTH_STATE, msgs.fixed(keys.PLANT_STATE, t_ns, row))
+        due = self.step_index + TRUTH_DELAY_STEPS
+        self._truth.append((due, keys.TRUTH_STATE, msgs.fixed(keys.PLANT_STATE, t_ns, row)))
         if self.platform is not None:
             v = self.platform.world_velocity
             pos = self.platform.position
             values = (pos[0], pos[1], pos[2], v[0], v[1])
-            self.bus.publish(keys.TRUTH_PLATFORM, msgs.fixed(keys.PLATFORM_STATE, t_ns, values))
+            platform = msgs.fixed(keys.PLATFORM_STATE, t_ns, values)
+            self._truth.append((due, keys.TRUTH_PLATFORM, platform))
+
+    def _flush_truth(self, everything: bool = False) -> None:
+        """Publish the truth messages whose step has come (all of them with ``everything``)."""
+        while self._truth and (everything or self._truth[0][0] <= self.step_index):
+            _, key, msg = self._truth.popleft()
+            self.bus.publish(key, msg)
 
     def event(self, kind: str, detail: str = "", values: tuple[float, ...] = ()) -> None:
         """Publish an Event at the present bus time."""
