@@ -71,6 +71,7 @@ class BenchController:
         self.finished = False
         self.aborted: str | None = None
         self._lock = threading.Lock()
+        self._preflight_lock = threading.Lock()  # flight_start against the hover stream
         self._frames: dict[int, dict[str, Any]] = {}
         self._last_frame_t: float | None = None
         self._last_frame_mono = time.monotonic()
@@ -124,9 +125,10 @@ class BenchController:
     def _on_event(self, received: Received) -> None:
         kind = received.msg.kind
         if kind == "flight_start":
-            self.t0_ns = msgs.stamp_ns(received.msg)
-            self._last_clock_mono = time.monotonic()
-            self.flying = True
+            with self._preflight_lock:  # after a hover command in progress has gone out
+                self.t0_ns = msgs.stamp_ns(received.msg)
+                self._last_clock_mono = time.monotonic()
+                self.flying = True
         elif kind == "flight_end" or (kind == "stop" and received.msg.detail):
             self.finished = True
         elif kind == "px4_fault":
@@ -307,11 +309,14 @@ class BenchController:
         on it and their command watchdogs stay fed); in real time, the stale-mocap reactions."""
         if self.aborted is not None:
             return
-        if not self.flying:
-            self._out = self._hover.copy()
-            t_ns = self.bus.now_ns()
-            self._publish(t_ns, 0.0, self._out)
-            return
+        with self._preflight_lock:
+            # Under the lock: a hover command must not go out after flight_start, stamped with
+            # the flight's bus time (in lockstep the emulator would take it as the answer to the
+            # first frame and fly the first tick on it).
+            if not self.flying:
+                self._out = self._hover.copy()
+                self._publish(self.bus.now_ns(), 0.0, self._out)
+                return
         if self.lockstep:  # bus time stopped: the emulator is gone
             silent = time.monotonic() - self._last_clock_mono
             if silent > LOCKSTEP_SILENCE_S:

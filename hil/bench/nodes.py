@@ -171,6 +171,11 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
     status_cls = message_class(keys.PX4_STATUS)
     reported: set[str] = set()
     commands = [0]
+    # In lockstep a STATE_PX4 stamped t is the emulator's sign that the command for the frame
+    # at t reached the vehicle; the periodic status therefore carries the stamp of the last
+    # command answered, never the current bus time (it would answer a frame whose command is
+    # still on its way).
+    answered_ns = [0]
     ages: list[int] = []  # real time: frame publication to this command's arrival
 
     def publish_status(t_ns: int) -> None:
@@ -202,6 +207,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
         if driver.state is DriverState.ACTIVE:
             driver.write(float(values[0]), values[1:4], stamp_ms=t_ns // 1_000_000, send_now=True)
         if args.lockstep:  # the emulator waits for this answer; in real time 10 Hz is enough
+            answered_ns[0] = max(answered_ns[0], t_ns)
             publish_status(t_ns)
 
     try:
@@ -225,7 +231,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
                 if flag and text not in reported:
                     reported.add(text)
                     publish_event(bus, "px4_fault", text)
-            publish_status(bus.now_ns())
+            publish_status(answered_ns[0] if args.lockstep else bus.now_ns())
             stop.wait(0.1)
     finally:
         log(
@@ -233,7 +239,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
             f"commands received {commands[0]}, setpoints sent {driver.vehicle.setpoints_sent}",
         )
         driver.close()
-        publish_status(bus.now_ns())
+        publish_status(answered_ns[0] if args.lockstep else bus.now_ns())
         beat.stop()
         bus.close()
     return 0

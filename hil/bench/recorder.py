@@ -1,11 +1,17 @@
 """Record the bench's bus traffic as a flight recording (the physics core's MCAP format).
 
 Ground truth from the emulator (``hil/truth/*``), the controller's reference, commands and
-estimates, the mocap markers and every event go into one MCAP file through
-:class:`hil.recording.FlightWriter`. The file opens at the ``flight_start`` event (its stamp is
-t = 0 of the recording); rows are buffered and written, and the file flushed, every
-``flush_s``: a crash of any process, this one included, loses at most that much (the reader
-salvages a file whose writer was killed).
+estimates, the mocap markers and every event go into the flight topics of one MCAP file
+through :class:`hil.recording.FlightWriter` (what ``hil analyze`` reads); besides, every
+sample on the bus (drivers' states, winch and platform commands, release handshake,
+heartbeats, lockstep clock, the full mocap poses) goes in as it was sent, on a channel
+``/bus/<key>`` with its ROS 2 schema, log time = bus time at receipt.
+
+The file opens at the ``flight_start`` event (its stamp is t = 0 of the recording); what
+arrives is buffered and written, and the file flushed, every ``flush_s``: a crash of any
+process, this one included, loses at most that much (the reader salvages a file whose writer
+was killed). One subscription (``hil/**``) feeds it, so each sample is decoded (and a
+malformed one refused) once.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from hil.bus import Bus, Received, keys, msgs
+from hil.bus.codec import bus_typestore
 from hil.recording import (
     CONTROL_TOPIC,
     ESTIMATES_TOPIC,
@@ -27,6 +34,8 @@ from hil.recording import (
     STATE_TOPIC,
     FlightWriter,
 )
+
+BUS_TOPIC_PREFIX = "/bus/"  # + the key: the raw bus samples
 
 TOPIC_OF_KEY = {
     keys.TRUTH_STATE: STATE_TOPIC,
@@ -59,14 +68,23 @@ class BusRecorder:
         self.dropped = 0  # rows out of order (a stamp not after the last one of its topic)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
-        for key in TOPIC_OF_KEY:
-            bus.subscribe(key, self._on_row)
-        bus.subscribe(keys.MOCAP_QUADROTOR, self._on_marker)
-        bus.subscribe(keys.MOCAP_PAYLOAD, self._on_marker)
-        bus.subscribe(keys.EVENTS, self._on_event)
+        self._samples: list[tuple[str, int, bytes]] = []  # (key, bus time, CDR) for /bus/*
+        self._msgdefs: dict[str, tuple[str, str]] = {}  # key -> (type, ros2msg definition)
+        self.samples_written = 0
+        self._subscription = bus.subscribe(keys.EVERYTHING, self._on_sample)
         self._thread.start()
 
     # --- inputs (Zenoh threads) -----------------------------------------------------------
+    def _on_sample(self, received: Received) -> None:
+        with self._lock:
+            self._samples.append((received.key, received.t_ns, received.payload))
+        if received.key in TOPIC_OF_KEY:
+            self._on_row(received)
+        elif received.key in (keys.MOCAP_QUADROTOR, keys.MOCAP_PAYLOAD):
+            self._on_marker(received)
+        elif received.key == keys.EVENTS:
+            self._on_event(received)
+
     def _on_row(self, received: Received) -> None:
         topic = TOPIC_OF_KEY[received.key]
         values = msgs.fixed_values(received.msg)
@@ -111,6 +129,7 @@ class BusRecorder:
             for topic in rows:
                 self._rows[topic] = []
             events, self._pending_events = self._pending_events, []
+            samples, self._samples = self._samples, []
         for topic, batch in rows.items():
             batch.sort(key=lambda r: r[0])
             last = self._last.get(topic, writer.start_ns - 1)
@@ -127,11 +146,32 @@ class BusRecorder:
                     topic, np.array([t for t, _ in keep]), np.stack([v for _, v in keep])
                 )
                 self.rows_written += len(keep)
+        self._write_samples(writer, samples)
         for stamp, kind, detail, event_values in sorted(events, key=lambda e: e[0]):
             stamp = max(stamp, writer.start_ns, self._last.get("events", writer.start_ns))
             self._last["events"] = stamp
             writer.write_event(stamp, kind, detail, event_values)
         writer.flush()
+
+    def _write_samples(self, writer: FlightWriter, samples: list[tuple[str, int, bytes]]) -> None:
+        """The raw bus samples since the last flush, in receipt order, from t = 0 on."""
+        for key, t_ns, payload in samples:
+            if t_ns < writer.start_ns:
+                continue  # preflight traffic
+            topic = BUS_TOPIC_PREFIX + key
+            t_ns = max(t_ns, self._last.get(topic, t_ns))  # receipt order, monotone per topic
+            self._last[topic] = t_ns
+            type_name, msgdef = self._msgdef(key)
+            writer.write_message(topic, type_name, msgdef, t_ns, payload)
+            self.samples_written += 1
+
+    def _msgdef(self, key: str) -> tuple[str, str]:
+        found = self._msgdefs.get(key)
+        if found is None:
+            type_name = keys.type_of(key)
+            msgdef, _ = bus_typestore().generate_msgdef(type_name, ros_version=2)
+            found = self._msgdefs[key] = (type_name, msgdef)
+        return found
 
     def close(self) -> dict[str, Any]:
         """Write the rest and close the file; returns counts."""
@@ -141,4 +181,10 @@ class BusRecorder:
         with self._lock:
             if self.writer is not None:
                 self.writer.close()
-        return {"rows": self.rows_written, "dropped": self.dropped, "events": len(self.events)}
+        self._subscription.close()
+        return {
+            "rows": self.rows_written,
+            "dropped": self.dropped,
+            "events": len(self.events),
+            "bus_samples": self.samples_written,
+        }

@@ -41,6 +41,7 @@ EVENTS = "hil/events"  # Event: release, touchdown, faults, safety reactions, en
 CLOCK = "hil/clock"  # lockstep bus time (rosgraph_msgs/Clock), only in lockstep runs
 HEARTBEAT_PREFIX = "hil/heartbeat"
 HEARTBEAT_ALL = f"{HEARTBEAT_PREFIX}/*"
+EVERYTHING = "hil/**"  # every key above (the recorder's subscription)
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 TWIST = "geometry_msgs/msg/Twist"

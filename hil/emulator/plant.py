@@ -58,6 +58,9 @@ LOCKSTEP_T0_NS = NS_PER_S  # bus time of flight t = 0 in lockstep runs
 # it does not queue in front of the frame on its way to the controller.
 TRUTH_DELAY_STEPS = 2
 SPIN_S = 0.0003
+# Preflight: how long the plant stays held once every driver is active (the motors' spin-up after
+# arming, many motor time constants)
+PREFLIGHT_SETTLE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -310,6 +313,7 @@ class PlantEmulator:
         self._flush_truth(everything=True)
         start = time.monotonic()
         next_frame = start
+        ready_since: float | None = None
         while True:
             now = time.monotonic()
             self.px4.step(now - start, self.x)
@@ -321,7 +325,15 @@ class PlantEmulator:
                 )
                 next_frame = now + 0.02
             if set(self.ready_processes()) == set(self.ready):
-                break
+                # Every driver is active: the vehicle has just been armed, its motors are still
+                # spinning up. Hold the plant until they have settled on the hover command,
+                # else the flight's first steps depend on how soon the last driver came up.
+                if ready_since is None:
+                    ready_since = now
+                if now - ready_since >= PREFLIGHT_SETTLE_S:
+                    break
+            else:
+                ready_since = None
             if now - start > timeout_s:
                 missing = sorted(set(self.ready) - set(self.ready_processes()))
                 beats = {

@@ -189,6 +189,35 @@ class FlightWriter:
         record = np.frombuffer(header + payload, dtype=np.uint8).reshape(1, -1)
         self._add_records(channel_id, t, record)
 
+    def write_message(
+        self, topic: str, type_name: str, msgdef: str, t_ns: int, payload: bytes
+    ) -> None:
+        """Append one CDR message of any ROS 2 type at log time ``t_ns``.
+
+        ``msgdef`` is the type's ros2msg definition with its dependencies (what rosbags'
+        ``Typestore.generate_msgdef`` returns); it becomes the topic's schema on first use.
+        """
+        self._check_open()
+        if topic in FIXED_TOPICS or topic == EVENTS_TOPIC:
+            raise ValueError(f"{topic!r} is a flight topic: use write_rows / write_event")
+        t = np.array([int(t_ns)], dtype=np.int64)
+        split_stamps(t)
+        channel_id = self._channel_id(topic, type_name, msgdef)
+        self._check_stamps(topic, channel_id, t)
+        seq = self._sequence[channel_id]
+        self._sequence[channel_id] = (seq + 1) % 2**32
+        header = struct.pack(
+            "<BQHIQQ",
+            Opcode.MESSAGE,
+            _MESSAGE_HEADER_BYTES + len(payload),
+            channel_id,
+            seq,
+            int(t_ns),
+            int(t_ns),
+        )
+        record = np.frombuffer(header + payload, dtype=np.uint8).reshape(1, -1)
+        self._add_records(channel_id, t, record)
+
     def flush(self) -> None:
         """Write the chunk in progress now and flush the file."""
         self._check_open()
@@ -236,19 +265,23 @@ class FlightWriter:
         )
         self._write(record)
 
-    def _channel_id(self, topic: str, type_name: str) -> int:
-        """Id of the topic's channel; writes its schema and channel records on first use."""
+    def _channel_id(self, topic: str, type_name: str, msgdef: str | None = None) -> int:
+        """Id of the topic's channel; writes its schema and channel records on first use.
+
+        The schema of our own recording types comes from their .msg files; ``msgdef`` gives
+        the definition of any other type.
+        """
         channel = self._channels.get(topic)
         if channel is not None:
             return channel.id
         schema = self._schemas.get(type_name)
         if schema is None:
-            msg_name = type_name.rsplit("/", 1)[-1]
+            text = msgdef if msgdef is not None else schema_text(type_name.rsplit("/", 1)[-1])
             schema = Schema(
                 id=len(self._schemas) + 1,
                 name=type_name,
                 encoding=SCHEMA_ENCODING,
-                data=schema_text(msg_name).encode("utf-8"),
+                data=text.encode("utf-8"),
             )
             self._schemas[type_name] = schema
             self._write(_record_bytes(schema))

@@ -113,6 +113,44 @@ def test_recording_reads_back_with_the_metrics_it_printed(bench_flight: dict[str
     assert bench_flight["recorder"]["dropped"] == 0
 
 
+def test_every_bus_key_is_recorded_and_decodes_with_third_party_readers(
+    bench_flight: dict[str, Any],
+) -> None:
+    """The raw /bus/<key> channels, read with the mcap library and decoded by rosbags from the
+    schema stored in the file (not from our type table)."""
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    counts: dict[str, int] = {}
+    decoded: dict[str, Any] = {}
+    with open(bench_flight["log"], "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            if not channel.topic.startswith("/bus/"):
+                continue
+            store = get_typestore(Stores.EMPTY)
+            store.register(get_types_from_msg(schema.data.decode(), schema.name))
+            decoded[channel.topic] = store.deserialize_cdr(message.data, schema.name)
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    for key in (
+        "state/px4",
+        "state/winch",
+        "state/relay",
+        "cmd/winch",
+        "cmd/platform/cmd_vel",
+        "mocap/platform",
+        "clock",
+        "heartbeat/controller",
+        "cmd/release",
+    ):
+        assert counts.get(f"/bus/hil/{key}", 0) > 0, (key, sorted(counts))
+    # 15 s of 100 Hz commands, one winch answer per command
+    assert counts["/bus/hil/cmd/winch"] == pytest.approx(1500, abs=10)
+    assert counts["/bus/hil/state/winch"] == pytest.approx(counts["/bus/hil/cmd/winch"], abs=5)
+    assert decoded["/bus/hil/state/relay"].energized is False  # released by the end
+    assert bench_flight["recorder"]["bus_samples"] == sum(counts.values())
+
+
 def test_cli_json_shape_and_live_viewer(tmp_path: Path) -> None:
     """``hil bench --json --viewer`` on a short flight: the documented keys, exit 0, and the live
     rerun stream (saved to a file through HIL_BENCH_RRD on a machine without a screen)."""
