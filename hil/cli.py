@@ -19,6 +19,7 @@ import numpy as np
 
 EXIT_FAIL = 1
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
 
 
 class CliError(Exception):
@@ -191,6 +192,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(json.dumps(result, default=float))
     else:
         _print_bench_summary(result)
+    if result["status"] == "interrupted":
+        return EXIT_INTERRUPTED
     return 0 if result["status"] == "complete" else EXIT_FAIL
 
 
@@ -496,7 +499,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:
         if args.debug:
             raise

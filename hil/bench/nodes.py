@@ -140,7 +140,7 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
 
             cProfile.runctx("emu.run()", globals(), locals(), os.environ["HIL_PROFILE"])
         else:
-            emu.run()
+            emu.run(should_stop=lambda: bool(stop))
         summary = {"status": emu.status, "late": emu.late, "frames": emu.frames_sent}
         if not args.lockstep:
             summary["timing"] = emu.timing.summary()

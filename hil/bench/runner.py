@@ -268,7 +268,7 @@ def run_bench(
     finally:
         say("shutting down")
         exit_codes = {}
-        if "controller" in procs:  # it ends by itself at the end of the flight
+        if "controller" in procs and status == "complete":  # it ends by itself at the end
             with contextlib.suppress(subprocess.TimeoutExpired):
                 procs["controller"].popen.wait(5.0)
         for role in ("controller", *DRIVER_ROLES, "emulator"):

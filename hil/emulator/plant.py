@@ -33,6 +33,7 @@ import math
 import select
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,6 +217,7 @@ class PlantEmulator:
         self._end_stop_seen = False
         self._slack = False
         self._faults_applied: set[str] = set()
+        self._should_stop: Callable[[], bool] = lambda: False
         bus.subscribe(keys.STATE_RELAY, self._on_relay)
         bus.subscribe(keys.CMD_PLATFORM_VEL)
         if lockstep:  # the drivers' answers to each frame
@@ -353,13 +355,19 @@ class PlantEmulator:
         self._heartbeats.close()  # only the preflight needs them (fewer callbacks in flight)
         self.event("flight_start", f"{'lockstep' if self.lockstep else 'realtime'} flight starts")
 
-    def run(self) -> None:
-        """Fly the scenario's duration (after :meth:`preflight`)."""
+    def run(self, should_stop: Callable[[], bool] | None = None) -> None:
+        """Fly the scenario's duration (after :meth:`preflight`); ``should_stop`` (checked every
+        step) ends the flight early with status ``interrupted``."""
+        self._should_stop = should_stop or (lambda: False)
         if self.lockstep:
             self._run_lockstep()
         else:
             self._run_realtime()
         self._flush_truth(everything=True)
+        if not self.done and self.step_index < self.n_steps:
+            self.done = True
+            self.status = "interrupted"
+            self.event("stop", f"interrupted at {self.t:.3f} s: the bench is shutting down")
         if not self.done:
             self.done = True
             self.status = "complete"
@@ -367,7 +375,7 @@ class PlantEmulator:
 
     def _run_lockstep(self) -> None:
         paced_from: tuple[float, float] | None = None  # (wall, flight time) of the abort
-        while self.step_index < self.n_steps and not self.done:
+        while self.step_index < self.n_steps and not self.done and not self._should_stop():
             k = self.step_index
             if k % self.steps_per_frame == 0:
                 since_ns = time.monotonic_ns()  # answers older than the frame do not count
@@ -391,7 +399,7 @@ class PlantEmulator:
     def _run_realtime(self) -> None:
         period_ns = round(self.h * NS_PER_S)
         start = time.monotonic_ns()
-        while self.step_index < self.n_steps and not self.done:
+        while self.step_index < self.n_steps and not self.done and not self._should_stop():
             k = self.step_index
             due = start + k * period_ns
             now = time.monotonic_ns()
@@ -438,8 +446,8 @@ class PlantEmulator:
                         last = self.bus.latest(keys_of[a])
                         seen = "nothing"
                         if last is not None:
-                            stamp_s = msgs.stamp_ns(last.msg) / 1e9
-                            seen = f"stamp {stamp_s:.3f} s, {last.age_s():.2f} s ago"
+                            stamp_s = (msgs.stamp_ns(last.msg) - self.t0_ns) / 1e9
+                            seen = f"answer to {stamp_s:.3f} s, {last.age_s():.2f} s ago"
                         self.event(
                             "driver_late",
                             f"{a} did not answer the frame at {self.t:.3f} s (last: {seen}); "
@@ -507,7 +515,13 @@ class PlantEmulator:
     def _platform_command(self) -> tuple[float, float, float] | None:
         assert self.platform is not None
         received = self.bus.latest(keys.CMD_PLATFORM_VEL)
-        if received is None or received.age_s() > self.platform.params.cmd_timeout_s:
+        if received is None:
+            return None
+        # In lockstep the platform driver answered this frame after sending its command (and a
+        # Twist has no stamp): the command is current whatever the wall clock says, unless the
+        # driver stopped answering. In real time, an old command means a dead driver.
+        in_step = self.lockstep and "platform" not in self._behind and not self.aborted
+        if not in_step and received.age_s() > self.platform.params.cmd_timeout_s:
             return None
         return msgs.planar_of(received.msg)
 

@@ -123,13 +123,16 @@ def test_every_bus_key_is_recorded_and_decodes_with_third_party_readers(
 
     counts: dict[str, int] = {}
     decoded: dict[str, Any] = {}
+    stores: dict[str, Any] = {}
     with open(bench_flight["log"], "rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages():
             if not channel.topic.startswith("/bus/"):
                 continue
-            store = get_typestore(Stores.EMPTY)
-            store.register(get_types_from_msg(schema.data.decode(), schema.name))
+            store = stores.get(schema.name)
+            if store is None:
+                store = stores[schema.name] = get_typestore(Stores.EMPTY)
+                store.register(get_types_from_msg(schema.data.decode(), schema.name))
             decoded[channel.topic] = store.deserialize_cdr(message.data, schema.name)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     for key in (
