@@ -239,3 +239,36 @@ def test_write_flight_is_fast(tmp_path: Path, make_columns: MakeColumns) -> None
     write_flight(tmp_path / "big.mcap", cols)
     elapsed = time.perf_counter() - start
     assert elapsed < 1.0, f"20,000 rows x {len(FIXED_TOPICS)} topics took {elapsed:.2f} s"
+
+
+def test_any_ros2_message_beside_the_flight_topics(tmp_path: Path) -> None:
+    """write_message: a bus sample of a standard type (its rosbags msgdef as the schema) reads
+    back with the mcap library and rosbags' AnyReader, and read_flight ignores the channel."""
+    from hil.bus import keys, msgs
+    from hil.bus.codec import bus_typestore, encode
+
+    store = bus_typestore()
+    type_name = keys.type_of(keys.STATE_WINCH)
+    msgdef, _ = store.generate_msgdef(type_name, ros_version=2)
+    path = tmp_path / "bus.mcap"
+    sent = [msgs.joint_state(1_000_000 * k, ["winch"], [0.5 + k], [0.1], [1.6]) for k in range(5)]
+    with FlightWriter(path, {"scenario": "x"}) as writer:
+        writer.write_rows(STATE_TOPIC, np.array([0, 1_000_000]), np.zeros((2, 27)))
+        for k, msg in enumerate(sent):
+            writer.write_message(
+                "/bus/hil/state/winch", type_name, msgdef, 1_000_000 * k, encode(msg)
+            )
+        with pytest.raises(ValueError, match="flight topic"):
+            writer.write_message(STATE_TOPIC, type_name, msgdef, 0, encode(sent[0]))
+    with open(path, "rb") as f:
+        got = [
+            (m.log_time, store.deserialize_cdr(m.data, s.name).position[0])
+            for s, c, m in make_reader(f).iter_messages(topics=["/bus/hil/state/winch"])
+        ]
+    assert got == [(1_000_000 * k, 0.5 + k) for k in range(5)]
+    with AnyReader([path]) as reader:  # rosbags reads the schema from the file
+        conns = [c for c in reader.connections if c.topic == "/bus/hil/state/winch"]
+        assert [
+            reader.deserialize(raw, c.msgtype).position[0] for c, _, raw in reader.messages(conns)
+        ] == [0.5 + k for k in range(5)]
+    assert len(read_flight(path).frame) == 2
