@@ -21,6 +21,7 @@ from hil.bus.clock import ClockSource
 
 MODES = ("client", "peer", "router")
 LOOPBACK = "127.0.0.1"
+MAX_TX_QUEUE_BATCHES = 16
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9a-fA-F:.]+\]|[^:/\[\]]+):(\d{1,5})$")
 
 
@@ -84,8 +85,13 @@ class BusConfig:
             raise TypeError(f"BusConfig.clock: a ClockSource, got {self.clock!r}")
         if self.clock_master and self.clock is not ClockSource.LOCKSTEP:
             raise ValueError("BusConfig.clock_master: only with clock=ClockSource.LOCKSTEP")
-        if not 1 <= self.tx_queue_batches <= 1024:
-            raise ValueError(f"BusConfig.tx_queue_batches: 1 to 1024, got {self.tx_queue_batches}")
+        # Zenoh 1.x asserts at most 16 batches when it builds a link's queue: with more, the
+        # accepting side panics and the connection times out.
+        if not 1 <= self.tx_queue_batches <= MAX_TX_QUEUE_BATCHES:
+            raise ValueError(
+                f"BusConfig.tx_queue_batches: 1 to {MAX_TX_QUEUE_BATCHES} (Zenoh's limit), "
+                f"got {self.tx_queue_batches}"
+            )
         if not 0.0 <= self.wait_before_drop_s <= 1.0:
             raise ValueError(
                 f"BusConfig.wait_before_drop_s: 0 to 1 s, got {self.wait_before_drop_s}"

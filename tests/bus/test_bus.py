@@ -404,6 +404,8 @@ def test_config_validation() -> None:
         BusConfig(connect=("tcp/127.0.0.1:7447",), clock_master=True)
     with pytest.raises(ValueError, match="tx_queue_batches"):
         BusConfig(connect=("tcp/127.0.0.1:7447",), tx_queue_batches=0)
+    with pytest.raises(ValueError, match="Zenoh's limit"):  # more breaks every connection
+        BusConfig(connect=("tcp/127.0.0.1:7447",), tx_queue_batches=17)
     cfg = BusConfig(connect=("tcp/127.0.0.1:7447",)).zenoh_config()
     assert json.loads(cfg.get_json("mode")) == "client"
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
