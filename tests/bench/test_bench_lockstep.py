@@ -12,12 +12,13 @@ the hardware does, so the two flights agree to within what those differences exp
 
 Measured (lockstep, this machine, against ``hil sim`` with the bench's mocap model, over the
 window before the earlier of the two releases): swing max/RMS within 5 % (2.95 vs 2.91 deg
-theta_y max), e_x RMS 10.5-13.5 mm over runs against 10.5 mm, e_z max 7.8-8.0 vs 8.2 mm, e_l max
+theta_y max), e_x RMS 10.4-11.9 mm over runs against 10.5 mm, e_z max 7.8-8.1 vs 8.2 mm, e_l max
 12-16 vs 2.4 mm (the winch), landing offset within 3 mm and touchdown speed within 0.02 m/s; the
 release comes ~0.4 s later (the cable is ~1 cm short of l_d, so the payload reaches d_r later
-on the slow final descent). Lockstep runs are not bit-repeatable: the spread above is between
-runs of the same scenario, and its source (some ordering between the processes that the
-lockstep protocol does not pin down) is not found yet.
+on the slow final descent). Lockstep runs are close but not bit-repeatable: the spread above is
+between runs of the same scenario; it starts at the first tick in the winch (l_dot differs in
+the fifth digit) and its source is not found yet. (Before the flight waited for the motors to
+spin up, most runs had e_z max ~36 mm.)
 """
 
 from __future__ import annotations
