@@ -11,7 +11,9 @@ it (per key, with the reason) and hands nothing on, so a consumer never acts on 
 * ``std_msgs/Bool``: the data byte is exactly 0 or 1 (rosbags would read any byte as a bool);
 * float fields of the command, pose and fixed-layout types are finite; a pose quaternion has
   unit norm (within ``QUAT_NORM_TOL``);
-* ``sensor_msgs/JointState``: position, velocity and effort are each empty or one per name.
+* ``sensor_msgs/JointState``: position, velocity and effort are each empty or one per name;
+* on a command key (``hil/cmd/...``) every float is finite, whatever the type (a JointState
+  state may carry NaN for "no reading", a winch command may not).
 """
 
 from __future__ import annotations
@@ -173,7 +175,10 @@ class Decoder:
     ) -> tuple[Any | None, str]:
         """(message, "") or, for a malformed payload (counted under ``key``), (None, why)."""
         try:
-            msg = decode(payload, type_name or keys.type_of(key))
+            actual = type_name or keys.type_of(key)
+            msg = decode(payload, actual)
+            if key.startswith(keys.COMMAND_PREFIX) and actual not in FINITE_TYPES:
+                _walk(msg, actual, True, "")
         except (ValueError, KeyError) as exc:  # MalformedPayload, or a key without a type
             error = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
             with self._lock:

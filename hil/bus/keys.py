@@ -17,7 +17,8 @@ MOCAP_QUADROTOR = "hil/mocap/quadrotor"
 MOCAP_PAYLOAD = "hil/mocap/payload"
 MOCAP_PLATFORM = "hil/mocap/platform"
 
-# commands to the drivers
+# commands to the drivers (every float of a command must be finite: hil.bus.codec)
+COMMAND_PREFIX = "hil/cmd/"
 CMD_PX4 = "hil/cmd/px4"  # thrust and body torque from the controller
 CMD_WINCH = "hil/cmd/winch"  # spool set-point
 CMD_RELEASE_ARM = "hil/cmd/release/arm"  # step 1 of the release: arm with the relay's challenge

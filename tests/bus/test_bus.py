@@ -522,3 +522,16 @@ def test_plant_state_carries_nan_for_absent_channels() -> None:
     assert np.all(np.isnan(got[3:6])) and np.allclose(got[6:], values[6:])
     ok, error = codec.Decoder().try_decode(keys.TRUTH_STATE, payload, None)
     assert ok is not None, error
+
+
+def test_a_command_with_a_non_finite_float_is_refused_whatever_its_type() -> None:
+    """A winch state may report NaN ("no reading"); a winch command may not carry one."""
+    nan_effort = codec.encode(msgs.joint_state(7, ["winch"], [0.7], [0.0], [math.nan]))
+    decoder = codec.Decoder()
+    state, error = decoder.try_decode(keys.STATE_WINCH, nan_effort, None)
+    assert state is not None, error
+    command, error = decoder.try_decode(keys.CMD_WINCH, nan_effort, None)
+    assert command is None and "non-finite" in error
+    assert decoder.stats(keys.CMD_WINCH).rejected == 1
+    finite = codec.encode(msgs.joint_state(7, ["winch"], effort=[-1.6]))
+    assert decoder.try_decode(keys.CMD_WINCH, finite, None)[0] is not None
