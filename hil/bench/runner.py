@@ -28,7 +28,7 @@ from hil.bench.profile import BenchProfile, check_supported
 from hil.bench.realtime import cpu_wakeup_latency, pinned_for_run
 from hil.bus import Bus, BusConfig, ClockSource, keys
 from hil.bus.config import free_tcp_port, loopback_endpoint
-from hil.scenario.loader import load_scenario, resolve_scenario_path
+from hil.scenario.loader import Scenario, load_scenario, resolve_scenario_path
 
 DRIVER_ROLES = ("px4", "winch", "relay", "platform")
 KILL_GRACE_S = 4.0  # after the emulator is killed: longer than the PX4 driver's link timeout
@@ -125,7 +125,6 @@ def run_bench(
 ) -> dict[str, Any]:
     """Fly the scenario on the bench; returns the ``--json`` object of ``hil bench``."""
     from analysis.metrics import flight_metrics
-    from hil.bench.recorder import BusRecorder
     from hil.recording import read_flight
 
     opts = options or BenchOptions()
@@ -146,53 +145,18 @@ def run_bench(
     log_path.parent.mkdir(parents=True, exist_ok=True)
     timeout_s = opts.timeout_s or 120.0 + 4.0 * scenario.duration_s
     profile = opts.profile
-    clock = ClockSource.LOCKSTEP if opts.lockstep else ClockSource.WALL
 
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # before this process's first session
     run_dir.mkdir(parents=True, exist_ok=True)
-    held = contextlib.ExitStack()  # the real-time run's PM QoS request, released at the end
-    cpu_wakeup = "default"
-    if not opts.lockstep and opts.realtime_priority:
-        cpu_wakeup = held.enter_context(cpu_wakeup_latency())
-        held.enter_context(pinned_for_run())  # off the emulator's CPU (realtime.cpu_plan)
-    router: Process | None = None
-    if profile.connect:
-        endpoint = profile.connect
-    else:
-        endpoint = profile.listen or loopback_endpoint(free_tcp_port())
-        rt = ["--realtime-priority"] if not opts.lockstep and opts.realtime_priority else []
-        router_ready = run_dir / "router.json"
-        router = Process(
-            "router", ["--listen", endpoint, "--ready-file", str(router_ready), *rt], run_dir
+    # What the run holds until its end, released in reverse: the real-time settings, the router.
+    held = contextlib.ExitStack()
+    try:
+        bus, recorder, common, cpu_wakeup = _set_up(
+            held, opts, profile, scenario, scenario_path, controller, log_path, run_dir, on_bus
         )
-        _wait_ready(router_ready, router, 30.0)
-    common = ["--scenario", str(scenario_path), "--connect", _client_endpoint(endpoint)]
-    if opts.lockstep:
-        common.append("--lockstep")
-    elif opts.realtime_priority:
-        common.append("--realtime-priority")
-    bus = Bus(
-        BusConfig(
-            mode="client", connect=(_client_endpoint(endpoint),), process="runner", clock=clock
-        )
-    ).open()
-    metadata = {
-        "scenario": scenario.name,
-        "scenario_path": scenario.source_path,
-        "scenario_sha256": scenario.sha256(),
-        "scenario_toml": scenario.source_text,
-        "paper_ref": scenario.paper_ref,
-        "controller": controller,
-        "seed": str(scenario.sim.seed),
-        "version": __version__,
-        "source": "hil bench " + ("lockstep" if opts.lockstep else "realtime"),
-        "plant_params": json.dumps(scenario.plant.to_dict()),
-        "p_d": json.dumps([float(v) for v in scenario.p_d]),
-    }
-    recorder = BusRecorder(bus, log_path, metadata)
-    bus.subscribe(keys.STATE_RELAY)  # the payload's hold, for the result
-    if on_bus is not None:
-        on_bus(bus)  # e.g. the live viewer subscribes
+    except BaseException:
+        held.close()  # nothing may outlive a failed start (the router first of all)
+        raise
     procs: dict[str, Process] = {}
     status = "complete"
     reason = ""
@@ -286,9 +250,7 @@ def run_bench(
             }
         )
         bus.close()
-        if router is not None:
-            router.stop()
-        held.close()
+        held.close()  # stops the router, releases the real-time settings
     result: dict[str, Any] = {
         "status": status,
         "reason": reason,
@@ -314,6 +276,69 @@ def run_bench(
     if not opts.lockstep and "timing" in summary:
         result["timing"] = {**summary["timing"], "cpu_wakeup": cpu_wakeup}
     return result
+
+
+def _set_up(
+    held: contextlib.ExitStack,
+    opts: BenchOptions,
+    profile: BenchProfile,
+    scenario: Scenario,
+    scenario_path: Path,
+    controller: str,
+    log_path: Path,
+    run_dir: Path,
+    on_bus: Callable[[Bus], None] | None,
+) -> tuple[Bus, Any, list[str], str]:
+    """Real-time settings, the run's router, the runner's bus and recorder; whatever is held
+    until the end of the run goes on ``held``. Returns (bus, recorder, common node arguments,
+    the idle-CPU setting in effect)."""
+    from hil.bench.recorder import BusRecorder
+
+    clock = ClockSource.LOCKSTEP if opts.lockstep else ClockSource.WALL
+    cpu_wakeup = "default"
+    if not opts.lockstep and opts.realtime_priority:
+        cpu_wakeup = held.enter_context(cpu_wakeup_latency())
+        held.enter_context(pinned_for_run())  # off the emulator's CPU (realtime.cpu_plan)
+    if profile.connect:
+        endpoint = profile.connect
+    else:
+        endpoint = profile.listen or loopback_endpoint(free_tcp_port())
+        rt = ["--realtime-priority"] if not opts.lockstep and opts.realtime_priority else []
+        router_ready = run_dir / "router.json"
+        router = Process(
+            "router", ["--listen", endpoint, "--ready-file", str(router_ready), *rt], run_dir
+        )
+        held.callback(router.stop)
+        _wait_ready(router_ready, router, 30.0)
+    common = ["--scenario", str(scenario_path), "--connect", _client_endpoint(endpoint)]
+    if opts.lockstep:
+        common.append("--lockstep")
+    elif opts.realtime_priority:
+        common.append("--realtime-priority")
+    bus = Bus(
+        BusConfig(
+            mode="client", connect=(_client_endpoint(endpoint),), process="runner", clock=clock
+        )
+    ).open()
+    held.callback(bus.close)  # (closed before the router; closing twice is harmless)
+    metadata = {
+        "scenario": scenario.name,
+        "scenario_path": scenario.source_path,
+        "scenario_sha256": scenario.sha256(),
+        "scenario_toml": scenario.source_text,
+        "paper_ref": scenario.paper_ref,
+        "controller": controller,
+        "seed": str(scenario.sim.seed),
+        "version": __version__,
+        "source": "hil bench " + ("lockstep" if opts.lockstep else "realtime"),
+        "plant_params": json.dumps(scenario.plant.to_dict()),
+        "p_d": json.dumps([float(v) for v in scenario.p_d]),
+    }
+    recorder = BusRecorder(bus, log_path, metadata)
+    bus.subscribe(keys.STATE_RELAY)  # the payload's hold, for the result
+    if on_bus is not None:
+        on_bus(bus)  # e.g. the live viewer subscribes
+    return bus, recorder, common, cpu_wakeup
 
 
 def _start(recorder: Any) -> int:

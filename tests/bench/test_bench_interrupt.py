@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from hil.recording import read_flight
 
 
@@ -66,3 +68,18 @@ def test_ctrl_c_mid_flight_stops_everything_and_keeps_the_recording(tmp_path: Pa
     assert 0.1 < t[-1] < 5.0  # the flight up to the interrupt
     kinds = [e.kind for e in flight.events]
     assert "stop" in kinds and "release" not in kinds
+
+
+def test_a_failed_start_leaves_no_process_behind(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The runner's own set-up fails after the router is up: the router is stopped too."""
+    import hil.bench.recorder
+    from hil.bench import run_bench
+
+    def broken(*_args: object, **_kwargs: object) -> None:
+        raise OSError("disk full (injected)")
+
+    before = set(_processes_mentioning("hil.bench.nodes router"))
+    monkeypatch.setattr(hil.bench.recorder.BusRecorder, "__init__", broken)
+    with pytest.raises(OSError, match="injected"):
+        run_bench("exp2_landing")
+    assert set(_processes_mentioning("hil.bench.nodes router")) - before == set()
