@@ -14,11 +14,11 @@ Measured (lockstep, this machine, against ``hil sim`` with the bench's mocap mod
 window before the earlier of the two releases): swing RMS within 4 % and swing max within
 13 % over runs (2.83-3.28 vs 2.91 deg theta_y max), e_x RMS 0.91-1.0 of the simulator's,
 e_z max 7.8-8.1 vs 8.2 mm, e_l max 12-16 vs 2.4 mm (the winch), landing offset within 3 mm
-and touchdown speed within 0.02 m/s; the release comes ~0.4 s later (the cable is ~1 cm short of l_d, so the payload reaches d_r later
-on the slow final descent). Lockstep runs are close but not bit-repeatable: the spread above is
-between runs of the same scenario; it starts at the first tick in the winch (l_dot differs in
-the fifth digit) and its source is not found yet. (Before the flight waited for the motors to
-spin up, most runs had e_z max ~36 mm.)
+and touchdown speed within 0.02 m/s; the release comes ~0.4 s later (the cable is ~1 cm short
+of l_d, so the payload reaches d_r later on the slow final descent). Lockstep runs are close
+but not bit-repeatable: the spread above is between runs of the same scenario; it starts at
+the first tick in the winch (l_dot differs in the fifth digit) and its source is not found
+yet. (Before the flight waited for the motors to spin up, most runs had e_z max ~36 mm.)
 """
 
 from __future__ import annotations
