@@ -170,24 +170,8 @@ class FlightWriter:
     ) -> None:
         """Append one event (mode change, release, touchdown, fault, note) at stamp ``t_ns``."""
         self._check_open()
-        t = np.array([int(t_ns)], dtype=np.int64)
-        split_stamps(t)
         payload = encode_event(int(t_ns), kind, detail, tuple(float(x) for x in values))
-        channel_id = self._channel_id(EVENTS_TOPIC, ros_type(EVENT_MSG))
-        self._check_stamps(EVENTS_TOPIC, channel_id, t)
-        seq = self._sequence[channel_id]
-        self._sequence[channel_id] = (seq + 1) % 2**32
-        header = struct.pack(
-            "<BQHIQQ",
-            Opcode.MESSAGE,
-            _MESSAGE_HEADER_BYTES + len(payload),
-            channel_id,
-            seq,
-            int(t_ns),
-            int(t_ns),
-        )
-        record = np.frombuffer(header + payload, dtype=np.uint8).reshape(1, -1)
-        self._add_records(channel_id, t, record)
+        self._write_one(EVENTS_TOPIC, ros_type(EVENT_MSG), None, t_ns, payload)
 
     def write_message(
         self, topic: str, type_name: str, msgdef: str, t_ns: int, payload: bytes
@@ -200,6 +184,12 @@ class FlightWriter:
         self._check_open()
         if topic in FIXED_TOPICS or topic == EVENTS_TOPIC:
             raise ValueError(f"{topic!r} is a flight topic: use write_rows / write_event")
+        self._write_one(topic, type_name, msgdef, t_ns, payload)
+
+    def _write_one(
+        self, topic: str, type_name: str, msgdef: str | None, t_ns: int, payload: bytes
+    ) -> None:
+        """One message record of any size (events, bus samples) at log time ``t_ns``."""
         t = np.array([int(t_ns)], dtype=np.int64)
         split_stamps(t)
         channel_id = self._channel_id(topic, type_name, msgdef)
