@@ -129,7 +129,14 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
     faults = EmulatorFaults(**json.loads(args.faults)) if args.faults else EmulatorFaults()
     mocap = MocapOptions(**json.loads(args.mocap)) if args.mocap else MocapOptions()
     bus = open_bus(args, "emulator", clock_master=True)
-    emu = PlantEmulator(scenario, bus, lockstep=args.lockstep, mocap=mocap, faults=faults)
+    emu = PlantEmulator(
+        scenario,
+        bus,
+        lockstep=args.lockstep,
+        mocap=mocap,
+        faults=faults,
+        px4_sim_link=args.px4_sim_link or "",
+    )
     beat = HeartbeatPublisher(bus, "emulator", state=lambda: emu.status).start()
     try:
         Path(args.ready_file).write_text(json.dumps(emu.endpoints()))
@@ -165,7 +172,9 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
     scenario = load(args)
     bus = open_bus(args, "px4")
     driver = Px4Driver(
-        Px4DriverConfig(url=args.url, mapping=Px4Mapping.from_params(scenario.plant))
+        Px4DriverConfig(
+            url=args.url, baud=args.px4_baud, mapping=Px4Mapping.from_params(scenario.plant)
+        )
     )
     beat = HeartbeatPublisher(bus, "px4", state=lambda: driver.state.value).start()
     status_cls = message_class(keys.PX4_STATUS)
@@ -490,6 +499,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--faults", default=None, help="emulator faults as JSON")
     p.add_argument("--mocap", default=None, help="emulator mocap options as JSON")
     p.add_argument("--url", default=None, help="px4: MAVLink URL")
+    p.add_argument("--px4-baud", type=int, default=921600, help="px4: baud of a serial link")
+    p.add_argument(
+        "--px4-sim-link",
+        default=None,
+        help="emulator: serve PX4's simulator link here (a real PX4) instead of the stand-in",
+    )
     p.add_argument("--port", default=None, help="winch: serial device")
     p.add_argument("--baud", type=int, default=57600)
     p.add_argument("--dxl-id", type=int, default=1)

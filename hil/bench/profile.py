@@ -9,11 +9,15 @@ listens. The emulator couples to a real device through the state its driver puts
   driver reports, so the real relay board releases the emulated payload.
 * ``[bus] listen / connect``: a multi-machine bench; with ``[relay] remote = true`` the runner
   does not start the relay driver but waits for the one on the relay's Pi to join the router.
-* ``[winch] port, baud, id, latency_timer_ms`` and ``[px4] url``: the drivers support real
-  devices (the driver tests run them over a pseudo-terminal and UDP), but the emulator cannot yet
-  take the cable length from a real spool or feed a real Pixhawk its sensors (PX4's HITL link,
-  HIL_SENSOR / HIL_ACTUATOR_CONTROLS); :func:`check_supported` refuses those with a message
-  naming the key. ``latency_timer_ms`` alone applies to the emulated servo too.
+* ``[px4] url, baud, sim_link``: a real PX4 flies the emulated plant. ``url`` is the PX4
+  driver's MAVLink link to it (a Pixhawk's TELEM port, e.g. ``/dev/serial0`` with ``baud``, or
+  ``udpin:0.0.0.0:14540`` for SITL); ``sim_link`` is where the emulator serves PX4's simulator
+  link (:mod:`hil.emulator.px4_hitl`): ``serial:/dev/ttyACM0:921600`` for a Pixhawk's USB port
+  in HITL, ``tcpin:0.0.0.0:4560`` for SITL. Both or neither; real time only.
+* ``[winch] port, baud, id, latency_timer_ms``: the winch driver supports a real servo (its
+  tests run it over a pseudo-terminal), but the emulator cannot take the cable length from a
+  real spool; :func:`check_supported` refuses ``port`` with a message naming the key.
+  ``latency_timer_ms`` alone applies to the emulated servo too.
 """
 
 from __future__ import annotations
@@ -24,11 +28,12 @@ from pathlib import Path
 from typing import Any
 
 from hil.bus.config import check_endpoint
+from hil.emulator.px4_hitl import parse_sim_url
 
 PIN_FACTORIES = ("mock", "lgpio", "rpigpio", "pigpio", "native")
 _KEYS: dict[str, tuple[str, ...]] = {
     "bus": ("connect", "listen"),
-    "px4": ("url",),
+    "px4": ("url", "baud", "sim_link"),
     "winch": ("port", "baud", "id", "latency_timer_ms"),
     "relay": ("pin", "pin_factory", "remote"),
 }
@@ -43,6 +48,8 @@ class BenchProfile:
     connect: str = ""  # join this router instead of opening one
     listen: str = ""  # where the run's own router listens (default: a free loopback port)
     px4_url: str = ""  # empty: the emulator's PX4 stand-in
+    px4_baud: int = 921600  # a serial px4_url
+    px4_sim_link: str = ""  # where the emulator serves a real PX4's simulator link
     winch_port: str = ""  # empty: the emulator's MX-64 pseudo-terminal
     winch_baud: int = 57600
     winch_id: int = 1
@@ -83,6 +90,8 @@ def load_profile(path: str | Path) -> BenchProfile:
         connect=get("bus", "connect", "", str),
         listen=get("bus", "listen", "", str),
         px4_url=get("px4", "url", "", str),
+        px4_baud=get("px4", "baud", 921600, int),
+        px4_sim_link=get("px4", "sim_link", "", str),
         winch_port=get("winch", "port", "", str),
         winch_baud=get("winch", "baud", 57600, int),
         winch_id=get("winch", "id", 1, int),
@@ -103,17 +112,28 @@ def load_profile(path: str | Path) -> BenchProfile:
             f"{path}: relay.pin_factory must be one of {', '.join(PIN_FACTORIES)}, "
             f"got {profile.relay_pin_factory!r}"
         )
+    if profile.px4_sim_link:
+        try:
+            parse_sim_url(profile.px4_sim_link)
+        except ValueError as exc:
+            raise ProfileError(f"{path}: px4.sim_link: {exc}") from exc
     if not 0 <= profile.winch_id <= 252:
         raise ProfileError(f"{path}: winch.id must be in 0..252, got {profile.winch_id}")
     return profile
 
 
-def check_supported(profile: BenchProfile, where: str = "profile") -> None:
-    """ProfileError for the real devices the emulator cannot couple to yet (module docstring)."""
-    if profile.px4_url:
+def check_supported(profile: BenchProfile, where: str = "profile", lockstep: bool = False) -> None:
+    """ProfileError for what the emulator cannot couple to (module docstring)."""
+    if bool(profile.px4_url) != bool(profile.px4_sim_link):
+        key, other = ("px4.url", "px4.sim_link") if profile.px4_url else ("px4.sim_link", "px4.url")
         raise ProfileError(
-            f"{where}: px4.url: a real PX4 on the bench needs the HITL simulator link "
-            "(HIL_SENSOR / HIL_ACTUATOR_CONTROLS), which the emulator does not serve yet"
+            f"{where}: {key} without {other}: a real PX4 needs both its MAVLink link (url) and "
+            "the simulator link the emulator serves it (sim_link)"
+        )
+    if profile.px4_url and lockstep:
+        raise ProfileError(
+            f"{where}: px4.url: a real PX4 runs on its own clock and cannot fly in lockstep; "
+            "use --realtime"
         )
     if profile.winch_port:
         raise ProfileError(

@@ -128,7 +128,7 @@ def run_bench(
     from hil.recording import read_flight
 
     opts = options or BenchOptions()
-    check_supported(opts.profile)
+    check_supported(opts.profile, lockstep=opts.lockstep)
     say = progress or (lambda _msg: None)
     scenario_path = resolve_scenario_path(scenario_path)
     scenario = load_scenario(scenario_path)
@@ -168,13 +168,15 @@ def run_bench(
             emu_args += ["--faults", json.dumps(opts.faults)]
         if opts.mocap:
             emu_args += ["--mocap", json.dumps(opts.mocap)]
+        if profile.px4_sim_link:
+            emu_args += ["--px4-sim-link", profile.px4_sim_link]
         say("starting the emulator")
         procs["emulator"] = Process("emulator", emu_args, run_dir)
         endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
-        px4_url = endpoints["px4_url"]
+        px4_url = profile.px4_url or endpoints["px4_url"]
         winch_port = endpoints["winch_port"]
         driver_args = {
-            "px4": ["--url", px4_url],
+            "px4": ["--url", px4_url, "--px4-baud", str(profile.px4_baud)],
             "winch": [
                 "--port",
                 winch_port,
@@ -274,7 +276,9 @@ def run_bench(
     if log_path.exists() and recorder.writer is not None:
         result["metrics"] = flight_metrics(read_flight(log_path).frame)
     if not opts.lockstep and "timing" in summary:
-        result["timing"] = {**summary["timing"], "cpu_wakeup": cpu_wakeup}
+        # NaN (no sample: a real PX4's setpoints never reach the emulator) is null in JSON
+        timing = {k: None if v != v else v for k, v in summary["timing"].items()}
+        result["timing"] = {**timing, "cpu_wakeup": cpu_wakeup}
     return result
 
 

@@ -2,12 +2,13 @@
 platform and motion capture, hosting the device stand-ins (DESIGN.md §3, §6).
 
 Per 1 ms plant step: the PX4 stand-in (:mod:`hil.emulator.px4`) turns the setpoints it received
-over MAVLink into thrust and body torque; the emulated MX-64 (:mod:`hil.emulator.dynamixel`)
-turns its Goal Current into the cable force f_l against the plant's tension; the electromagnet
-(:mod:`hil.emulator.electromagnet`) holds or lets go by the relay line; the platform model
-(:mod:`hil.emulator.platform`) follows ``cmd_vel``; the plant integrates one RK4 step. Motion
-capture frames (quadrotor and platform 6-DOF, payload marker) go out at ``mocap.rate_hz`` with
-the configured latency, noise and dropout.
+over MAVLink into thrust and body torque (with a real PX4, ``px4_sim_link``: its motor outputs
+over PX4's simulator link, :mod:`hil.emulator.px4_hitl`, in real time only); the emulated MX-64
+(:mod:`hil.emulator.dynamixel`) turns its Goal Current into the cable force f_l against the
+plant's tension; the electromagnet (:mod:`hil.emulator.electromagnet`) holds or lets go by the
+relay line; the platform model (:mod:`hil.emulator.platform`) follows ``cmd_vel``; the plant
+integrates one RK4 step. Motion capture frames (quadrotor and platform 6-DOF, payload marker) go
+out at ``mocap.rate_hz`` with the configured latency, noise and dropout.
 
 Two clocks:
 
@@ -45,6 +46,7 @@ from hil.emulator.dynamixel import MODE_CURRENT, EmulatedMX64, WinchParams
 from hil.emulator.electromagnet import Electromagnet, ElectromagnetParams
 from hil.emulator.platform import PlatformModel, PlatformParams
 from hil.emulator.px4 import Px4Standin, Px4StandinConfig, SetpointRecord
+from hil.emulator.px4_hitl import Px4SimLink, SimLinkConfig
 from hil.model import dynamics as dyn
 from hil.model.disturbances import pack_gusts, pack_impulses
 from hil.model.state import IP_PAYLOAD, IQW, PAYLOAD_FREE, PAYLOAD_MODE
@@ -148,6 +150,7 @@ class PlantEmulator:
         ready: tuple[str, ...] = ("px4", "winch", "relay", "platform", "controller"),
         ack_timeout_s: float = 0.5,
         dxl_id: int = 1,
+        px4_sim_link: str = "",
     ) -> None:
         self.scenario = scenario
         self.bus = bus
@@ -180,8 +183,24 @@ class PlantEmulator:
         self.cmd = np.zeros(5)
         self.tension = scenario.plant.m * scenario.plant.g
 
-        self.px4 = Px4Standin(Px4StandinConfig(heartbeat_hz=2.0), scenario.plant)
-        self.px4.on_setpoint = self._on_setpoint
+        # The vehicle: the PX4 stand-in, or a real PX4 flying the plant over its simulator link
+        self.px4: Px4Standin | Px4SimLink
+        if px4_sim_link:
+            if lockstep:
+                raise ValueError(
+                    "emulator: a real PX4 runs on its own clock; its simulator link "
+                    f"({px4_sim_link}) is served in real time only (fly --realtime)"
+                )
+            if self.faults.px4_link_cut_at is not None:
+                raise ValueError(
+                    "emulator: px4_link_cut_at cuts the stand-in's offboard link; with a real "
+                    "PX4 that link does not pass through the emulator"
+                )
+            self.px4 = Px4SimLink(SimLinkConfig(url=px4_sim_link), scenario.plant)
+            self.px4.on_event = lambda kind, detail: self.event(kind, detail)
+        else:
+            self.px4 = Px4Standin(Px4StandinConfig(heartbeat_hz=2.0), scenario.plant)
+            self.px4.on_setpoint = self._on_setpoint
         self.servo = EmulatedMX64(dxl_id=dxl_id, params=winch, l0=float(self.x[3]))
         self._pins = MockFactory()
         self._relay_line = self._pins.pin(RELAY_PIN)
@@ -233,10 +252,13 @@ class PlantEmulator:
 
     # --- endpoints the drivers need -------------------------------------------------------
     def endpoints(self) -> dict[str, str]:
-        return {
-            "px4_url": f"udpout:127.0.0.1:{self.px4.port}",
-            "winch_port": self.servo.port_path,
-        }
+        """Where the drivers find the stand-ins (``px4_url`` empty: the PX4 is real and its
+        simulator link is at ``px4_sim_link``)."""
+        if isinstance(self.px4, Px4SimLink):
+            px4 = {"px4_url": "", "px4_sim_link": self.px4.url}
+        else:
+            px4 = {"px4_url": f"udpout:127.0.0.1:{self.px4.port}"}
+        return {**px4, "winch_port": self.servo.port_path}
 
     def close(self) -> None:
         self.px4.close()

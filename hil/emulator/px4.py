@@ -325,10 +325,18 @@ class InnerLoop:
         self.rate = RateController(gains, J)
         self.mixer = QuadXMixer(geometry, t_max)
         self.motors = MotorLag(geometry.motor_tau_s)
+        self.motor_command = np.zeros(4)  # rotor thrusts demanded of the motors (N), before lag
 
     def reset(self) -> None:
         self.rate.reset()
         self.motors.thrust[:] = 0.0
+        self.motor_command = np.zeros(4)
+
+    @property
+    def actuator_outputs(self) -> np.ndarray:
+        """The motor outputs PX4 would drive, 0..1 per motor (thrust linear in the output,
+        PX4's THR_MDL_FAC = 0), in PX4's motor order."""
+        return self.motor_command / self.mixer.thrust_max
 
     def update(
         self,
@@ -343,9 +351,52 @@ class InnerLoop:
             return 0.0, np.zeros(3)
         f_demand = max(0.0, self.mapping.thrust(float(np.clip(throttle, 0.0, 1.0))))
         tau_demand = self.rate.update(dt, rate_sp_frd, omega_frd)
-        thrusts = self.motors.update(dt, self.mixer.allocate(f_demand, tau_demand))
+        self.motor_command = self.mixer.allocate(f_demand, tau_demand)
+        thrusts = self.motors.update(dt, self.motor_command)
         f, tau_frd = self.mixer.wrench(thrusts)
         return f, np.asarray(flu_from_frd(tau_frd))
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """What the vehicle's IMU, magnetometer and barometer read (PX4's units and FRD body)."""
+
+    acc_frd: np.ndarray  # specific force, m/s^2 (at rest: (0, 0, -g))
+    gyro_frd: np.ndarray  # rad/s
+    mag_frd: np.ndarray  # gauss
+    pressure_hpa: float
+    alt_m: float  # pressure altitude above the world origin
+    temperature_c: float = 25.0
+
+
+class ImuModel:
+    """Ideal IMU of the plant state: acceleration differentiated from the velocity steps."""
+
+    def __init__(self, g: float) -> None:
+        self.g = g
+        self._v_prev: np.ndarray | None = None
+        self.accel_world = np.zeros(3)
+
+    def update(self, dt: float, x: np.ndarray) -> None:
+        """Advance by dt (s) to the plant state x (differentiates the world velocity)."""
+        v = np.array(x[IQDOT : IQDOT + 3])
+        if self._v_prev is not None and dt > 0.0:
+            self.accel_world = (v - self._v_prev) / dt
+        self._v_prev = v
+
+    def sample(self, x: np.ndarray) -> ImuSample:
+        """The sensor readings at plant state x (standard atmosphere for the pressure)."""
+        R = rotation_from_quat(x[IQW : IQW + 4])  # world (z up) from FLU
+        specific_force_world = self.accel_world + np.array([0.0, 0.0, self.g])
+        R_ned_frd = rotation_from_quat(q_ned_from_frd_from_world_flu(x[IQW : IQW + 4]))
+        alt = float(x[2])
+        return ImuSample(
+            acc_frd=np.asarray(frd_from_flu(R.T @ specific_force_world)),
+            gyro_frd=np.asarray(frd_from_flu(x[IOMEGA : IOMEGA + 3])),
+            mag_frd=R_ned_frd.T @ MAG_NED_GAUSS,
+            pressure_hpa=1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588,
+            alt_m=alt,
+        )
 
 
 # ------------------------------------------------------------------------------------------
@@ -408,8 +459,7 @@ class Px4Standin:
         # called with each accepted setpoint (the bench measures its latency with it)
         self.on_setpoint: Callable[[SetpointRecord], None] | None = None
         self._x = initial_state(np.zeros(4))
-        self._v_prev: np.ndarray | None = None
-        self._accel_world = np.zeros(3)
+        self.imu = ImuModel(self.params.g)
         self.last_output: tuple[float, np.ndarray] = (0.0, np.zeros(3))
         self._streams: dict[int, list[float]] = {}
         for msg_id, hz in (
@@ -505,7 +555,7 @@ class Px4Standin:
                 raise ValueError(f"Px4Standin.step: time went backwards ({self.t} -> {t})")
             self.t = t
             self._x = x
-            self._update_accel(dt, x)
+            self.imu.update(dt, x)
             if receive:
                 self._receive()
             self._handle_due()
@@ -809,30 +859,17 @@ class Px4Standin:
             return
         self._queue(self._cap.data)
 
-    def _update_accel(self, dt: float, x: np.ndarray) -> None:
-        v = np.array(x[IQDOT : IQDOT + 3])
-        if self._v_prev is not None and dt > 0.0:
-            self._accel_world = (v - self._v_prev) / dt
-        self._v_prev = v
-
     def _send_imu(self, t: float, x: np.ndarray) -> None:
-        R = rotation_from_quat(x[IQW : IQW + 4])  # world (z up) from FLU
-        specific_force_world = self._accel_world + np.array([0.0, 0.0, self.params.g])
-        acc = frd_from_flu(R.T @ specific_force_world)  # at rest: (0, 0, -g)
-        gyro = frd_from_flu(x[IOMEGA : IOMEGA + 3])
-        R_ned_frd = rotation_from_quat(q_ned_from_frd_from_world_flu(x[IQW : IQW + 4]))
-        mag = R_ned_frd.T @ MAG_NED_GAUSS
-        alt = float(x[2])
-        pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        imu = self.imu.sample(x)
         self._tx.highres_imu_send(
             int(max(t, 0.0) * 1e6),
-            *(float(v) for v in acc),
-            *(float(v) for v in gyro),
-            *(float(v) for v in mag),
-            pressure_hpa,
+            *(float(v) for v in imu.acc_frd),
+            *(float(v) for v in imu.gyro_frd),
+            *(float(v) for v in imu.mag_frd),
+            imu.pressure_hpa,
             0.0,
-            alt,
-            25.0,
+            imu.alt_m,
+            imu.temperature_c,
             0x1FFF,
             0,
         )

@@ -31,6 +31,8 @@ def test_bundled_profiles_load() -> None:
         ("[winch]\nid = 'one'\n", "winch.id must be"),
         ("[bus]\nlisten = 'localhost:7447'\n", "bus.listen"),
         ("[relay\n", "not valid TOML"),
+        ("[px4]\nsim_link = 'tcp:127.0.0.1:4560'\n", "px4.sim_link: simulator link"),
+        ("[px4]\nbaud = '921600'\n", "px4.baud must be"),
     ],
 )
 def test_bad_profiles_name_the_file_and_key(tmp_path: Path, text: str, message: str) -> None:
@@ -44,7 +46,10 @@ def test_bad_profiles_name_the_file_and_key(tmp_path: Path, text: str, message: 
 @pytest.mark.parametrize(
     ("text", "key"),
     [
-        ("[px4]\nurl = '/dev/ttyACM0'\n", "px4.url"),
+        ("[px4]\nurl = '/dev/ttyACM0'\n", "px4.url without px4.sim_link"),
+        ("[px4]\nsim_link = 'tcpin:0.0.0.0:4560'\n", "px4.sim_link without px4.url"),
+        # lockstep is the default: a real PX4 cannot follow it
+        ("[px4]\nurl = '/dev/ttyACM0'\nsim_link = 'tcpin:0.0.0.0:4560'\n", "--realtime"),
         ("[winch]\nport = '/dev/ttyUSB0'\n", "winch.port"),
     ],
 )

@@ -1,0 +1,61 @@
+"""A real PX4 on the bench, as the hardware profile wires it: the emulator serves PX4's simulator
+link, the PX4 driver talks to the autopilot's own MAVLink port. The autopilot here is the HITL
+stand-in (``python -m hil.emulator.px4_hitl``), a separate process reached only through those
+two links, as a Pixhawk on USB and TELEM2 would be."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from hil.bench import BenchOptions, load_profile, run_bench
+from hil.bus.config import free_tcp_port
+from tests.drivers.test_px4_driver import free_udp_port
+
+
+def test_exp2_landing_with_a_pixhawk_in_hitl(tmp_path: Path) -> None:
+    sim_port, offboard_port = free_tcp_port(), free_udp_port()
+    profile = tmp_path / "hitl.toml"
+    profile.write_text(
+        "[px4]\n"
+        f"url = 'udpout:127.0.0.1:{offboard_port}'\n"
+        f"sim_link = 'tcpin:127.0.0.1:{sim_port}'\n"
+    )
+    log = (tmp_path / "autopilot.log").open("wb")
+    autopilot = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil.emulator.px4_hitl",
+            "--sim",
+            f"tcp:127.0.0.1:{sim_port}",
+            "--port",
+            str(offboard_port),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        options = BenchOptions(
+            lockstep=False, out=tmp_path / "hitl.mcap", profile=load_profile(profile)
+        )
+        result = run_bench("exp2_landing", options)
+    finally:
+        autopilot.send_signal(signal.SIGTERM)
+        autopilot.wait(10)
+        log.close()
+    output = (tmp_path / "autopilot.log").read_text()
+    assert result["status"] == "complete", (result["reason"], result["events"], output)
+    kinds = [e["kind"] for e in result["events"]]
+    assert "sim_link_connected" in kinds and "sim_link_timeout" not in kinds
+    landing = result["landing"]
+    assert landing["released"] and landing["landed_on_platform"], landing
+    m = result["metrics"]
+    print({k: m[k] for k in ("e_x_rms", "e_z_max", "e_l_max")}, landing)
+    # within twice the simulator's (e_z max 8.2 mm, e_x RMS 10.5 mm on exp2_landing): the rate
+    # loop runs at the HIL_SENSOR rate (250 Hz) instead of the plant's 1 kHz
+    assert m["e_z_max"] < 0.0164 and m["e_x_rms"] < 0.021
+    assert result["timing"]["latency_p50_ms"] is None  # the setpoints go to the real PX4
+    assert autopilot.returncode == 0, output
