@@ -20,6 +20,8 @@ def test_bundled_profiles_load() -> None:
     lab = load_profile("scenarios/bench/lab_example.toml")
     assert lab.relay_remote and lab.relay_pin_factory == "lgpio"
     assert lab.listen == "tcp/0.0.0.0:7447"
+    hitl = load_profile("scenarios/bench/pixhawk_hitl.toml")
+    assert hitl.px4_sim_link == "serial:/dev/ttyACM0:921600" and hitl.px4_baud == 921600
 
 
 @pytest.mark.parametrize(

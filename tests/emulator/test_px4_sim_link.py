@@ -9,6 +9,7 @@ import os
 import socket
 import threading
 import time
+import tty
 from collections.abc import Iterator
 
 import numpy as np
@@ -319,3 +320,28 @@ def test_autopilot_without_a_simulator_fails_clearly() -> None:
     with pytest.raises(ConnectionError, match="no simulator accepted"):
         autopilot.run(threading.Event())
     autopilot.close()
+
+
+def test_serial_link_of_a_pixhawk_on_usb() -> None:
+    """``serial:DEVICE:BAUD`` (HITL over a Pixhawk's USB port) on a pseudo-terminal."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = Px4SimLink(SimLinkConfig(url=f"serial:{os.ttyname(slave)}:921600"), PARAMS)
+    try:
+        assert link.connected and link.port == 0
+        x = initial_state(np.array([0.0, 0.0, 1.0, 1.0]))
+        run(link, x, 0.0, 0.1)
+        parser = mavlink2.MAVLink(None)
+        got = parser.parse_buffer(os.read(master, 65536)) or []
+        sensors = [m for m in got if m.get_type() == "HIL_SENSOR"]
+        assert len(sensors) >= 20 and sensors[-1].zacc == pytest.approx(-PARAMS.g, abs=1e-5)
+        px4 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        msg = px4.hil_actuator_controls_encode(0, [0.5] * 4 + [0.0] * 12, 129, 0)
+        os.write(master, bytes(msg.pack(px4)))
+        time.sleep(0.05)
+        f, _ = run(link, x, 0.1, 0.5)
+        assert f == pytest.approx(2.0 * link.mixer.thrust_max, rel=1e-6)
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
