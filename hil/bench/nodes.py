@@ -1,11 +1,12 @@
 """The bench's processes: ``python -m hil.bench.nodes ROLE ...`` (the runner starts them).
 
 Roles: ``emulator`` (the plant and the device stand-ins), ``px4``, ``winch``, ``relay``,
-``platform`` (the drivers), ``controller`` (the paper's controller, the release trigger and the
-safety monitor). Each joins the run's router as a Zenoh client, beats ``hil/heartbeat/ROLE``
-with its lifecycle state, and on SIGINT / SIGTERM, on a fault or at the end of the flight
-reaches its safe state before it exits (DESIGN.md §6): the PX4 driver leaves offboard, the winch
-holds, the relay keeps the payload, the platform stops.
+``platform``, ``mocap`` (the drivers; ``mocap`` only when the frames come as QTM's stream),
+``controller`` (the paper's controller, the release trigger and the safety monitor). Each joins
+the run's router, beats ``hil/heartbeat/ROLE`` with its lifecycle state, and on SIGINT /
+SIGTERM, on a fault or at the end of the flight reaches its safe state before it exits
+(DESIGN.md §6): the PX4 driver leaves offboard, the winch holds, the relay keeps the payload,
+the platform stops.
 
 Safe reactions (documented in the README's bench section):
 
@@ -48,7 +49,9 @@ NS_PER_S = 1_000_000_000
 COMMAND_TIMEOUT_S = 0.5
 MOCAP_HOLD_S = 0.1
 MOCAP_ABORT_S = 1.0
-ROLES = ("router", "emulator", "px4", "winch", "relay", "platform", "controller")
+ROLES = ("router", "emulator", "px4", "winch", "relay", "platform", "mocap", "controller")
+READY = ("px4", "winch", "relay", "platform", "controller")  # the emulator waits for these
+READY_WITH_MOCAP = (*READY, "mocap")
 
 
 class Stop:
@@ -101,6 +104,7 @@ def publish_event(bus: Bus, kind: str, detail: str = "", values: tuple[float, ..
 
 
 def open_bus(args: argparse.Namespace, role: str, clock_master: bool = False) -> Bus:
+    """The node's bus session, a client of the run's router."""
     clock = ClockSource.LOCKSTEP if args.lockstep else ClockSource.WALL
     config = BusConfig(
         mode="client",
@@ -136,6 +140,8 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
         mocap=mocap,
         faults=faults,
         px4_sim_link=args.px4_sim_link or "",
+        qtm_port=args.qtm_port,
+        ready=READY_WITH_MOCAP if args.qtm_port is not None else READY,
     )
     beat = HeartbeatPublisher(bus, "emulator", state=lambda: emu.status).start()
     try:
@@ -358,6 +364,32 @@ def run_relay(args: argparse.Namespace, stop: Stop) -> int:
     return 0
 
 
+def run_mocap(args: argparse.Namespace, stop: Stop) -> int:
+    """The mocap driver: QTM's real-time stream (the emulator's stand-in) onto the bus."""
+    from drivers.base import CycleStatus
+    from drivers.mocap import MocapDriver, MocapDriverConfig
+
+    bus = open_bus(args, "mocap")
+    driver = MocapDriver(MocapDriverConfig(host=args.qtm_host, port=args.qtm_port), bus)
+    beat = HeartbeatPublisher(bus, "mocap", state=lambda: driver.state.value).start()
+    try:
+        driver.configure()
+        driver.activate()
+        log("mocap", f"streaming 6D from QTM at {args.qtm_host}:{args.qtm_port}")
+        freeze_heap()
+        while not stop:
+            # a stale stream is the controller's to react to; a lost link is reported here
+            if driver.read() is CycleStatus.FAULT:
+                publish_event(bus, "mocap_fault", driver.status.detail)
+                break
+            stop.wait(0.05)
+    finally:
+        driver.close()
+        beat.stop()
+        bus.close()
+    return 0
+
+
 PLATFORM_POSE_WAIT_S = 30.0  # the platform driver's wait for its first mocap pose
 
 
@@ -478,6 +510,7 @@ RUNNERS: dict[str, Callable[[argparse.Namespace, Stop], int]] = {
     "winch": run_winch,
     "relay": run_relay,
     "platform": run_platform,
+    "mocap": run_mocap,
     "controller": run_controller,
 }
 
@@ -514,6 +547,13 @@ def parser() -> argparse.ArgumentParser:
         default=16.0,
         help="winch: the USB adapter's latency timer (sets the SDK's packet timeout)",
     )
+    p.add_argument(
+        "--qtm-port",
+        type=int,
+        default=None,
+        help="emulator: serve the frames as QTM RT on this port (0: free); mocap: QTM's port",
+    )
+    p.add_argument("--qtm-host", default="127.0.0.1", help="mocap: QTM's address")
     p.add_argument("--pin", default="17")
     p.add_argument("--pin-factory", default="mock")
     return p

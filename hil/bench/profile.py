@@ -14,6 +14,10 @@ listens. The emulator couples to a real device through the state its driver puts
   ``udpin:0.0.0.0:14540`` for SITL); ``sim_link`` is where the emulator serves PX4's simulator
   link (:mod:`hil.emulator.px4_hitl`): ``serial:/dev/ttyACM0:921600`` for a Pixhawk's USB port
   in HITL, ``tcpin:0.0.0.0:4560`` for SITL. Both or neither; real time only.
+* ``[mocap] qtm``: the frames go out as Qualisys QTM's real-time stream (the emulator's
+  stand-in, :mod:`hil.emulator.qtm`) and the mocap driver (qtm-rt) puts them on the bus, the
+  path they take from a real QTM; ``port`` fixes the stand-in's TCP port (default: a free one;
+  QTM's own is 22223). Real time only.
 * ``[winch] port, baud, id, latency_timer_ms``: the winch driver supports a real servo (its
   tests run it over a pseudo-terminal), but the emulator cannot take the cable length from a
   real spool; :func:`check_supported` refuses ``port`` with a message naming the key.
@@ -36,6 +40,7 @@ _KEYS: dict[str, tuple[str, ...]] = {
     "px4": ("url", "baud", "sim_link"),
     "winch": ("port", "baud", "id", "latency_timer_ms"),
     "relay": ("pin", "pin_factory", "remote"),
+    "mocap": ("qtm", "port"),
 }
 
 
@@ -60,6 +65,8 @@ class BenchProfile:
     relay_pin: int | str = 17
     relay_pin_factory: str = "mock"
     relay_remote: bool = False  # the relay driver runs on another machine and joins the router
+    mocap_qtm: bool = False  # frames as QTM RT through the mocap driver instead of on the bus
+    mocap_qtm_port: int = 0  # the QTM stand-in's TCP port (0: a free one)
 
 
 def load_profile(path: str | Path) -> BenchProfile:
@@ -99,6 +106,8 @@ def load_profile(path: str | Path) -> BenchProfile:
         relay_pin=get("relay", "pin", 17, (int, str)),
         relay_pin_factory=get("relay", "pin_factory", "mock", str),
         relay_remote=get("relay", "remote", False, bool),
+        mocap_qtm=get("mocap", "qtm", False, bool),
+        mocap_qtm_port=get("mocap", "port", 0, int),
     )
     for key in ("connect", "listen"):
         value = getattr(profile, key)
@@ -117,6 +126,8 @@ def load_profile(path: str | Path) -> BenchProfile:
             parse_sim_url(profile.px4_sim_link)
         except ValueError as exc:
             raise ProfileError(f"{path}: px4.sim_link: {exc}") from exc
+    if not 0 <= profile.mocap_qtm_port <= 65535:
+        raise ProfileError(f"{path}: mocap.port must be in 0..65535, got {profile.mocap_qtm_port}")
     if not 0 <= profile.winch_id <= 252:
         raise ProfileError(f"{path}: winch.id must be in 0..252, got {profile.winch_id}")
     return profile
@@ -129,6 +140,11 @@ def check_supported(profile: BenchProfile, where: str = "profile", lockstep: boo
         raise ProfileError(
             f"{where}: {key} without {other}: a real PX4 needs both its MAVLink link (url) and "
             "the simulator link the emulator serves it (sim_link)"
+        )
+    if profile.mocap_qtm and lockstep:
+        raise ProfileError(
+            f"{where}: mocap.qtm: frames through QTM's stream and the mocap driver are served in "
+            "real time only; use --realtime"
         )
     if profile.px4_url and lockstep:
         raise ProfileError(

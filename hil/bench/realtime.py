@@ -21,6 +21,7 @@ RT_PRIORITY = {
     "router": 55,
     "controller": 50,
     "px4": 50,
+    "mocap": 50,  # the frames' way to the bus when they come as QTM's stream
     "winch": 40,
     "platform": 40,
 }

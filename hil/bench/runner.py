@@ -30,7 +30,7 @@ from hil.bus import Bus, BusConfig, ClockSource, keys
 from hil.bus.config import free_tcp_port, loopback_endpoint
 from hil.scenario.loader import Scenario, load_scenario, resolve_scenario_path
 
-DRIVER_ROLES = ("px4", "winch", "relay", "platform")
+DRIVER_ROLES = ("px4", "winch", "relay", "platform", "mocap")
 KILL_GRACE_S = 4.0  # after the emulator is killed: longer than the PX4 driver's link timeout
 # One worker thread per Zenoh runtime (the default is one per core for each of several runtimes):
 # measured on 2 cores, 100 samples/s cost a subscriber 1.8 % CPU instead of 3.1 % and the router
@@ -170,6 +170,8 @@ def run_bench(
             emu_args += ["--mocap", json.dumps(opts.mocap)]
         if profile.px4_sim_link:
             emu_args += ["--px4-sim-link", profile.px4_sim_link]
+        if profile.mocap_qtm:
+            emu_args += ["--qtm-port", str(profile.mocap_qtm_port)]
         say("starting the emulator")
         procs["emulator"] = Process("emulator", emu_args, run_dir)
         endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
@@ -189,12 +191,15 @@ def run_bench(
             ],
             "relay": ["--pin", str(profile.relay_pin), "--pin-factory", profile.relay_pin_factory],
             "platform": [],
+            "mocap": ["--qtm-port", endpoints.get("qtm_port", "")],
         }
         say("starting the drivers and the controller")
         for role in DRIVER_ROLES:
             if role == "relay" and profile.relay_remote:
                 say("the relay driver is remote: waiting for it to join the router")
                 continue
+            if role == "mocap" and not profile.mocap_qtm:
+                continue  # the emulator publishes the frames on the bus itself
             procs[role] = Process(role, [*common, *driver_args[role]], run_dir)
         procs["controller"] = Process("controller", [*common, "--controller", controller], run_dir)
         started = time.monotonic()

@@ -47,6 +47,7 @@ from hil.emulator.electromagnet import Electromagnet, ElectromagnetParams
 from hil.emulator.platform import PlatformModel, PlatformParams
 from hil.emulator.px4 import Px4Standin, Px4StandinConfig, SetpointRecord
 from hil.emulator.px4_hitl import Px4SimLink, SimLinkConfig
+from hil.emulator.qtm import QtmStandin, QtmStandinConfig
 from hil.model import dynamics as dyn
 from hil.model.disturbances import pack_gusts, pack_impulses
 from hil.model.state import IP_PAYLOAD, IQW, PAYLOAD_FREE, PAYLOAD_MODE
@@ -64,6 +65,7 @@ SPIN_S = 0.0003
 # Preflight: how long the plant stays held once every driver is active (the motors' spin-up after
 # arming, many motor time constants)
 PREFLIGHT_SETTLE_S = 0.5
+IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
@@ -151,6 +153,7 @@ class PlantEmulator:
         ack_timeout_s: float = 0.5,
         dxl_id: int = 1,
         px4_sim_link: str = "",
+        qtm_port: int | None = None,
     ) -> None:
         self.scenario = scenario
         self.bus = bus
@@ -202,6 +205,17 @@ class PlantEmulator:
             self.px4 = Px4Standin(Px4StandinConfig(heartbeat_hz=2.0), scenario.plant)
             self.px4.on_setpoint = self._on_setpoint
         self.servo = EmulatedMX64(dxl_id=dxl_id, params=winch, l0=float(self.x[3]))
+        # The mocap frames: on the bus, or served as Qualisys QTM's real-time stream (port 0: a
+        # free one) for the mocap driver, which puts them on the bus
+        self.qtm: QtmStandin | None = None
+        if qtm_port is not None:
+            if lockstep:
+                raise ValueError(
+                    "emulator: frames through the QTM stand-in and the mocap driver are served "
+                    "in real time only (the lockstep clock would overtake them; fly --realtime)"
+                )
+            qtm = QtmStandinConfig(port=qtm_port, frequency_hz=self.mocap.rate_hz)
+            self.qtm = QtmStandin(qtm).start()
         self._pins = MockFactory()
         self._relay_line = self._pins.pin(RELAY_PIN)
         self._relay_line.function = "output"
@@ -258,11 +272,14 @@ class PlantEmulator:
             px4 = {"px4_url": "", "px4_sim_link": self.px4.url}
         else:
             px4 = {"px4_url": f"udpout:127.0.0.1:{self.px4.port}"}
-        return {**px4, "winch_port": self.servo.port_path}
+        qtm = {"qtm_port": str(self.qtm.port)} if self.qtm is not None else {}
+        return {**px4, **qtm, "winch_port": self.servo.port_path}
 
     def close(self) -> None:
         self.px4.close()
         self.servo.close()
+        if self.qtm is not None:
+            self.qtm.stop()
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_relay(self, received: object) -> None:
@@ -647,6 +664,11 @@ class PlantEmulator:
         q = self.x[IQW : IQW + 4] if q_wxyz is None else q_wxyz
         if plat is None and self.platform is not None:
             plat = self.platform.position
+        if self.qtm is not None:  # the payload marker as a 6D body with identity rotation
+            plat_pose = None if plat is None else (plat, msgs.q_wxyz_of_yaw(yaw))
+            bodies = {"quadrotor": (quad, q), "payload": (pay, IDENTITY_Q), "platform": plat_pose}
+            self.qtm.publish_frame(t_ns // 1000, bodies)
+            return
         self.bus.publish(keys.MOCAP_QUADROTOR, msgs.pose_stamped(t_ns, quad, q))
         self.bus.publish(keys.MOCAP_PAYLOAD, msgs.pose_stamped(t_ns, pay))
         if plat is not None:

@@ -35,6 +35,7 @@ def test_bundled_profiles_load() -> None:
         ("[relay\n", "not valid TOML"),
         ("[px4]\nsim_link = 'tcp:127.0.0.1:4560'\n", "px4.sim_link: simulator link"),
         ("[px4]\nbaud = '921600'\n", "px4.baud must be"),
+        ("[mocap]\nport = 70000\n", "mocap.port must be in"),
     ],
 )
 def test_bad_profiles_name_the_file_and_key(tmp_path: Path, text: str, message: str) -> None:
@@ -53,6 +54,7 @@ def test_bad_profiles_name_the_file_and_key(tmp_path: Path, text: str, message: 
         # lockstep is the default: a real PX4 cannot follow it
         ("[px4]\nurl = '/dev/ttyACM0'\nsim_link = 'tcpin:0.0.0.0:4560'\n", "--realtime"),
         ("[winch]\nport = '/dev/ttyUSB0'\n", "winch.port"),
+        ("[mocap]\nqtm = true\n", "mocap.qtm"),
     ],
 )
 def test_cli_refuses_what_the_emulator_cannot_couple_to(

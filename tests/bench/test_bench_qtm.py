@@ -1,0 +1,31 @@
+"""The frames the way a real Qualisys system delivers them: the emulator serves QTM's real-time
+protocol, the mocap driver (qtm-rt, its own process) puts the poses on the bus."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hil.bench import BenchOptions, load_profile, run_bench
+from hil.recording import read_flight
+
+
+def test_exp2_landing_with_frames_through_qtm_and_the_mocap_driver(tmp_path: Path) -> None:
+    profile = tmp_path / "qtm.toml"
+    profile.write_text("[mocap]\nqtm = true\n")
+    options = BenchOptions(lockstep=False, out=tmp_path / "qtm.mcap", profile=load_profile(profile))
+    result = run_bench("exp2_landing", options)
+    assert result["status"] == "complete", (result["reason"], result["events"])
+    assert result["exit_codes"]["mocap"] == 0
+    kinds = [e["kind"] for e in result["events"]]
+    assert "mocap_stale" not in kinds and "mocap_fault" not in kinds
+    landing = result["landing"]
+    assert landing["released"] and landing["landed_on_platform"], landing
+    m = result["metrics"]
+    # the bench's own numbers with frames on the bus: e_z max ~8 mm, e_x RMS ~11 mm
+    assert m["e_z_max"] < 0.0164 and m["e_x_rms"] < 0.021, m
+    # every frame went the whole way: the emulator saw the set-points answering them
+    timing = result["timing"]
+    assert timing["samples"] > 0.95 * 1500, timing  # 15 s at 100 Hz
+    print({k: timing[k] for k in ("latency_p50_ms", "latency_p99_ms", "deadline_miss_ratio")})
+    flight = read_flight(tmp_path / "qtm.mcap").frame
+    assert flight.height > 1000
