@@ -14,6 +14,8 @@ in frame b into frame a.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -57,8 +59,32 @@ def xyzw_from_wxyz(q_wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., 1:4], q[..., 0:1]], axis=-1)
 
 
+def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """Hamilton product of two quaternions given as float tuples (w, x, y, z), not normalized."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _unit(q: tuple[float, ...], positive_w: bool = False) -> np.ndarray:
+    """q normalized (and with w >= 0 if asked), as an array."""
+    scale = 1.0 / math.sqrt(sum(v * v for v in q))
+    if positive_w and q[0] < 0.0:
+        scale = -scale
+    return np.array([v * scale for v in q])
+
+
 def quat_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of (..., 4) quaternions, scalar first (composition a after b)."""
+    """Hamilton product a * b of (..., 4) quaternions, scalar first (composition a after b);
+    the inputs are normalized first."""
+    if np.shape(a_wxyz) == (4,) and np.shape(b_wxyz) == (4,):
+        # one pair: plain floats, ~10x faster than Rotation (the 1 kHz loops call this)
+        return _unit(_qmul(tuple(map(float, a_wxyz)), tuple(map(float, b_wxyz))))
     a = Rotation.from_quat(np.asarray(a_wxyz, dtype=float), scalar_first=True)
     b = Rotation.from_quat(np.asarray(b_wxyz, dtype=float), scalar_first=True)
     return np.asarray((a * b).as_quat(scalar_first=True))
@@ -95,16 +121,23 @@ _Q_FRD_FROM_FLU = quat_from_rotation(FRD_FROM_FLU)
 _Q_FLU_FROM_FRD = quat_from_rotation(FLU_FROM_FRD)
 
 
+def _convert(q_wxyz: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """left * q * right, normalized, w >= 0; one quaternion in plain floats."""
+    if np.shape(q_wxyz) == (4,):
+        l_t, r_t = tuple(map(float, left)), tuple(map(float, right))
+        return _unit(_qmul(l_t, _qmul(tuple(map(float, q_wxyz)), r_t)), positive_w=True)
+    q = quat_multiply(left, quat_multiply(q_wxyz, right))
+    return q * np.where(q[..., 0:1] < 0, -1.0, 1.0)
+
+
 def q_world_from_flu_from_ned_frd(q_ned_from_frd_wxyz: np.ndarray) -> np.ndarray:
     """PX4 attitude (NED from FRD, wxyz) to ours (world from FLU, wxyz)."""
-    q = quat_multiply(_Q_WORLD_FROM_NED, quat_multiply(q_ned_from_frd_wxyz, _Q_FRD_FROM_FLU))
-    return q * np.where(q[..., 0:1] < 0, -1.0, 1.0)
+    return _convert(q_ned_from_frd_wxyz, _Q_WORLD_FROM_NED, _Q_FRD_FROM_FLU)
 
 
 def q_ned_from_frd_from_world_flu(q_world_from_flu_wxyz: np.ndarray) -> np.ndarray:
     """Our attitude (world from FLU, wxyz) to PX4's (NED from FRD, wxyz)."""
-    q = quat_multiply(_Q_NED_FROM_WORLD, quat_multiply(q_world_from_flu_wxyz, _Q_FLU_FROM_FRD))
-    return q * np.where(q[..., 0:1] < 0, -1.0, 1.0)
+    return _convert(q_world_from_flu_wxyz, _Q_NED_FROM_WORLD, _Q_FLU_FROM_FRD)
 
 
 def q_wxyz_from_euler_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:

@@ -50,3 +50,19 @@ def test_attitude_conversion_maps_the_same_physical_axes() -> None:
     np.testing.assert_allclose(
         fr.rotation_from_quat(q_level_north) @ forward, [0, 1, 0], atol=1e-12
     )
+
+
+def test_single_quaternion_fast_paths_agree_with_the_batch_path() -> None:
+    """The closed forms used for one quaternion (the 1 kHz loops) against scipy's batch path,
+    and the product against composing rotation matrices."""
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(20, 4)) * 3.0  # not normalized: both paths normalize
+    b = rng.normal(size=(20, 4))
+    batch = fr.quat_multiply(a, b)
+    for i in range(20):
+        one = fr.quat_multiply(a[i], b[i])
+        np.testing.assert_allclose(one, batch[i], atol=1e-12)
+        R = fr.rotation_from_quat(a[i]) @ fr.rotation_from_quat(b[i])
+        np.testing.assert_allclose(fr.rotation_from_quat(one), R, atol=1e-12)
+        q_px4 = fr.q_ned_from_frd_from_world_flu(a[i] / np.linalg.norm(a[i]))
+        np.testing.assert_allclose(q_px4, fr.q_ned_from_frd_from_world_flu(a[i : i + 1])[0])
