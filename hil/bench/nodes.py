@@ -367,10 +367,13 @@ def run_relay(args: argparse.Namespace, stop: Stop) -> int:
 def run_mocap(args: argparse.Namespace, stop: Stop) -> int:
     """The mocap driver: QTM's real-time stream (the emulator's stand-in) onto the bus."""
     from drivers.base import CycleStatus
-    from drivers.mocap import MocapDriver, MocapDriverConfig
+    from drivers.mocap import MocapDriver, MocapDriverConfig, StampSource
 
     bus = open_bus(args, "mocap")
-    driver = MocapDriver(MocapDriverConfig(host=args.qtm_host, port=args.qtm_port), bus)
+    config = MocapDriverConfig(
+        host=args.qtm_host, port=args.qtm_port, stamp=StampSource(args.qtm_stamp)
+    )
+    driver = MocapDriver(config, bus)
     beat = HeartbeatPublisher(bus, "mocap", state=lambda: driver.state.value).start()
     try:
         driver.configure()
@@ -554,6 +557,13 @@ def parser() -> argparse.ArgumentParser:
         help="emulator: serve the frames as QTM RT on this port (0: free); mocap: QTM's port",
     )
     p.add_argument("--qtm-host", default="127.0.0.1", help="mocap: QTM's address")
+    p.add_argument(
+        "--qtm-stamp",
+        choices=("frame", "receipt"),
+        default="frame",
+        help="mocap: stamp poses with QTM's frame time (the emulator's, which is bus time) or "
+        "with the bus time of receipt (a real QTM's clock is not the bus clock)",
+    )
     p.add_argument("--pin", default="17")
     p.add_argument("--pin-factory", default="mock")
     return p
