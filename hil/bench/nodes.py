@@ -141,6 +141,7 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
         faults=faults,
         px4_sim_link=args.px4_sim_link or "",
         qtm_port=args.qtm_port,
+        real_winch=args.real_winch,
         ready=READY_WITH_MOCAP if args.qtm_port is not None else READY,
     )
     beat = HeartbeatPublisher(bus, "emulator", state=lambda: emu.status).start()
@@ -262,7 +263,7 @@ def run_px4(args: argparse.Namespace, stop: Stop) -> int:
 
 def run_winch(args: argparse.Namespace, stop: Stop) -> int:
     from drivers.base import CycleStatus, DriverError, DriverState
-    from drivers.dynamixel.winch import DynamixelWinch, WinchConfig
+    from drivers.dynamixel.winch import RAD_PER_COUNT, DynamixelWinch, WinchConfig
     from hil.sim.simulator import start_state
 
     scenario = load(args)
@@ -325,10 +326,13 @@ def run_winch(args: argparse.Namespace, stop: Stop) -> int:
                 publish_event(bus, "winch_comm", f"winch timeout: {winch.status.detail}")
             r = winch.reading
             values = (r.l, r.l_dot, r.tension) if r is not None else (math.nan,) * 3
-            bus.publish(
-                keys.STATE_WINCH,
-                msgs.joint_state(t_ns, ["winch"], [values[0]], [values[1]], [values[2]]),
-            )
+            joints = [keys.WINCH_JOINT], [values[0]], [values[1]], [values[2]]
+            if r is not None and winch.state is DriverState.ACTIVE:  # current mode
+                joints[0].append(keys.WINCH_MOTOR_JOINT)
+                joints[1].append(r.position * RAD_PER_COUNT)
+                joints[2].append(r.omega)
+                joints[3].append(winch.config.torque_constant * r.current)
+            bus.publish(keys.STATE_WINCH, msgs.joint_state(t_ns, *joints))
     finally:
         winch.close()
         beat.stop()
@@ -555,6 +559,11 @@ def parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="emulator: serve the frames as QTM RT on this port (0: free); mocap: QTM's port",
+    )
+    p.add_argument(
+        "--real-winch",
+        action="store_true",
+        help="emulator: the winch servo is real; its measured torque drives the emulated spool",
     )
     p.add_argument("--qtm-host", default="127.0.0.1", help="mocap: QTM's address")
     p.add_argument(

@@ -18,10 +18,11 @@ listens. The emulator couples to a real device through the state its driver puts
   stand-in, :mod:`hil.emulator.qtm`) and the mocap driver (qtm-rt) puts them on the bus, the
   path they take from a real QTM; ``port`` fixes the stand-in's TCP port (default: a free one;
   QTM's own is 22223). Real time only.
-* ``[winch] port, baud, id, latency_timer_ms``: the winch driver supports a real servo (its
-  tests run it over a pseudo-terminal), but the emulator cannot take the cable length from a
-  real spool; :func:`check_supported` refuses ``port`` with a message naming the key.
-  ``latency_timer_ms`` alone applies to the emulated servo too.
+* ``[winch] port, baud, id, latency_timer_ms``: a real MX-64 on its serial adapter. Its spool
+  turns unloaded on the bench; the emulator drives the emulated spool and cable with the torque
+  the servo produces (``Kt * Present Current`` from the driver's state,
+  :class:`hil.emulator.dynamixel.MeasuredWinch`), and holds the cable while the driver holds
+  the servo. Real time only. ``latency_timer_ms`` alone applies to the emulated servo too.
 """
 
 from __future__ import annotations
@@ -151,8 +152,8 @@ def check_supported(profile: BenchProfile, where: str = "profile", lockstep: boo
             f"{where}: px4.url: a real PX4 runs on its own clock and cannot fly in lockstep; "
             "use --realtime"
         )
-    if profile.winch_port:
+    if profile.winch_port and lockstep:
         raise ProfileError(
-            f"{where}: winch.port: the emulator cannot yet take the cable length from a real "
-            "spool; leave the port out to use the emulated MX-64"
+            f"{where}: winch.port: a real winch servo runs on its own clock and cannot follow "
+            "the lockstep clock; use --realtime"
         )

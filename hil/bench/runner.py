@@ -172,11 +172,13 @@ def run_bench(
             emu_args += ["--px4-sim-link", profile.px4_sim_link]
         if profile.mocap_qtm:
             emu_args += ["--qtm-port", str(profile.mocap_qtm_port)]
+        if profile.winch_port:
+            emu_args += ["--real-winch"]
         say("starting the emulator")
         procs["emulator"] = Process("emulator", emu_args, run_dir)
         endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
         px4_url = profile.px4_url or endpoints["px4_url"]
-        winch_port = endpoints["winch_port"]
+        winch_port = profile.winch_port or endpoints["winch_port"]
         driver_args = {
             "px4": ["--url", px4_url, "--px4-baud", str(profile.px4_baud)],
             "winch": [

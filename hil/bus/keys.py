@@ -28,6 +28,10 @@ CMD_PLATFORM_VEL = "hil/cmd/platform/cmd_vel"  # ROS cmd_vel: body-frame speed o
 # what the drivers report
 STATE_PX4 = "hil/state/px4"
 STATE_WINCH = "hil/state/winch"
+# the joints of STATE_WINCH: the cable (l m, l_dot m/s, tension N) and, only while the driver
+# drives the servo in current mode, its motor (angle rad, rate rad/s, torque Kt * I N m)
+WINCH_JOINT = "winch"
+WINCH_MOTOR_JOINT = "winch_motor"
 STATE_RELAY = "hil/state/relay"
 STATE_PLATFORM = "hil/state/platform"
 

@@ -450,6 +450,109 @@ class WinchMotor:
         return WinchStep(self.f_l, self.l, self.l_dot, torque, self.current)
 
 
+class MeasuredWinch:
+    """A real winch servo coupled to the plant through its measured torque.
+
+    On the bench the real spool turns unloaded; the emulated spool (this class's
+    :class:`WinchMotor`, the emulator's inertia and friction) carries the plant's cable, driven
+    by the torque the real servo produces: ``Kt * Present Current``, as its driver reports it
+    (the effort of joint ``keys.WINCH_MOTOR_JOINT`` on ``hil/state/winch``, sent only while the
+    driver drives the servo in current mode). Its current loop, quantization, link and faults
+    are the real servo's; the load is emulated.
+
+    While the driver holds (the motor joint absent), or no state came for ``stale_s``, the
+    emulated spool holds as the servo's position hold would on a real load: a stiff spring and
+    damper on the cable length from where the hold began (``hold_stiffness``, ``hold_damping``)
+    instead of the torque of an unloaded servo, which would let the payload pull the cable out.
+
+    Duck-typed as the emulator's servo (:class:`EmulatedMX64`): no device of its own to poll.
+    """
+
+    operating_mode = MODE_CURRENT
+    port_path = ""
+
+    def __init__(
+        self,
+        params: WinchParams,
+        l0: float,
+        stale_s: float = 0.2,
+        hold_stiffness: float = 2000.0,  # N/m on the cable
+        hold_damping: float = 40.0,  # N s/m: about critical for the 0.17 kg payload
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        from dataclasses import replace
+
+        self.params = params
+        # the real servo's current loop is in the measurement: no second lag here
+        self.motor = WinchMotor(replace(params, current_time_constant=0.0), l0)
+        self.stale_s = stale_s
+        self.hold_stiffness = hold_stiffness
+        self.hold_damping = hold_damping
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.torque_nm = 0.0  # the last measured motor torque at the output shaft
+        self.driving = False  # the driver drives the servo in current mode
+        self._measured_at: float | None = None
+        self._hold_l: float | None = None
+        self.holds = 0  # times the emulated spool went into its hold
+
+    def on_state(self, torque_nm: float | None) -> None:
+        """A winch state from the driver: the servo's torque, or None while it holds."""
+        with self.lock:
+            self._measured_at = self.clock()
+            if torque_nm is None or not math.isfinite(torque_nm):
+                self.driving = False
+            else:
+                self.driving = True
+                self.torque_nm = torque_nm
+
+    @property
+    def holding(self) -> bool:
+        with self.lock:
+            fresh = (
+                self._measured_at is not None and self.clock() - self._measured_at <= self.stale_s
+            )
+            return not (self.driving and fresh)
+
+    def set_cable_state(self, l: float, l_dot: float) -> None:
+        self.motor.set_cable_state(l, l_dot)
+
+    def step(self, dt: float, cable_tension_N: float, max_substep_s: float = 2.5e-4) -> WinchStep:
+        """f_l on the cable for the next dt: the measured torque on the emulated spool, or the
+        hold."""
+        m = self.motor
+        if self.holding:
+            if self._hold_l is None:
+                self._hold_l = m.l
+                self.holds += 1
+            assert self._hold_l is not None
+            m.f_l = (
+                -cable_tension_N
+                - self.hold_stiffness * (m.l - self._hold_l)
+                - self.hold_damping * m.l_dot
+            )
+            return WinchStep(m.f_l, m.l, m.l_dot, 0.0, 0.0)
+        self._hold_l = None
+        current = self.torque_nm / self.params.torque_constant
+        n = max(1, math.ceil(dt / max_substep_s))
+        out = WinchStep(m.f_l, m.l, m.l_dot, 0.0, 0.0)
+        for _ in range(n):
+            out = m.step(dt / n, current, cable_tension_N, energized=True)
+        return out
+
+    def fileno(self) -> None:
+        return None
+
+    def next_deadline(self) -> None:
+        return None
+
+    def poll(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
 # --- The servo ----------------------------------------------------------------------------
 
 

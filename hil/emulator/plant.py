@@ -42,7 +42,7 @@ from gpiozero.pins.mock import MockFactory
 
 from hil.bus import Bus, keys, msgs
 from hil.bus.codec import message_class
-from hil.emulator.dynamixel import MODE_CURRENT, EmulatedMX64, WinchParams
+from hil.emulator.dynamixel import MODE_CURRENT, EmulatedMX64, MeasuredWinch, WinchParams
 from hil.emulator.electromagnet import Electromagnet, ElectromagnetParams
 from hil.emulator.platform import PlatformModel, PlatformParams
 from hil.emulator.px4 import Px4Standin, Px4StandinConfig, SetpointRecord
@@ -154,6 +154,7 @@ class PlantEmulator:
         dxl_id: int = 1,
         px4_sim_link: str = "",
         qtm_port: int | None = None,
+        real_winch: bool = False,
     ) -> None:
         self.scenario = scenario
         self.bus = bus
@@ -204,7 +205,19 @@ class PlantEmulator:
         else:
             self.px4 = Px4Standin(Px4StandinConfig(heartbeat_hz=2.0), scenario.plant)
             self.px4.on_setpoint = self._on_setpoint
-        self.servo = EmulatedMX64(dxl_id=dxl_id, params=winch, l0=float(self.x[3]))
+        # The winch: the emulated MX-64 on a pseudo-terminal, or a real servo whose measured
+        # torque drives the emulated spool (its driver's state on the bus)
+        self.servo: EmulatedMX64 | MeasuredWinch
+        if real_winch:
+            if lockstep:
+                raise ValueError(
+                    "emulator: a real winch servo runs on its own clock; fly --realtime"
+                )
+            if self.faults.winch_overload_at is not None:
+                raise ValueError("emulator: winch_overload_at injects into the emulated servo")
+            self.servo = MeasuredWinch(winch, l0=float(self.x[3]))
+        else:
+            self.servo = EmulatedMX64(dxl_id=dxl_id, params=winch, l0=float(self.x[3]))
         # The mocap frames: on the bus, or served as Qualisys QTM's real-time stream (port 0: a
         # free one) for the mocap driver, which puts them on the bus
         self.qtm: QtmStandin | None = None
@@ -252,6 +265,8 @@ class PlantEmulator:
         self._faults_applied: set[str] = set()
         self._should_stop: Callable[[], bool] = lambda: False
         bus.subscribe(keys.STATE_RELAY, self._on_relay)
+        if isinstance(self.servo, MeasuredWinch):
+            bus.subscribe(keys.STATE_WINCH, self._on_winch_state)
         bus.subscribe(keys.CMD_PLATFORM_VEL)
         if lockstep:  # the drivers' answers to each frame
             for key in (keys.STATE_PX4, keys.STATE_WINCH, keys.STATE_PLATFORM):
@@ -286,6 +301,15 @@ class PlantEmulator:
         msg = received.msg  # type: ignore[attr-defined]
         self._relay_line.state = not bool(msg.energized)  # active-low line: closed = LOW
 
+    def _on_winch_state(self, received: object) -> None:
+        msg = received.msg  # type: ignore[attr-defined]
+        names = list(msg.name)
+        torque = None
+        if keys.WINCH_MOTOR_JOINT in names and len(msg.effort) == len(names):
+            torque = float(msg.effort[names.index(keys.WINCH_MOTOR_JOINT)])
+        assert isinstance(self.servo, MeasuredWinch)
+        self.servo.on_state(torque)
+
     def _on_setpoint(self, record: SetpointRecord) -> None:
         if self.lockstep:
             return
@@ -295,15 +319,16 @@ class PlantEmulator:
 
     def poll_devices(self, timeout_s: float = 0.0) -> None:
         """Handle what the drivers sent (MAVLink and Protocol 2.0), waiting up to timeout_s."""
-        fds = (self.px4.fileno(), self.servo.fileno())
+        px4_fd, servo_fd = self.px4.fileno(), self.servo.fileno()
+        fds = [px4_fd] if servo_fd is None else [px4_fd, servo_fd]
         try:
             ready = select.select(fds, [], [], max(0.0, timeout_s))[0]
         except (OSError, ValueError):
             ready = list(fds)
-        if fds[0] in ready:
+        if px4_fd in ready:
             self.px4.poll()
         deadline = self.servo.next_deadline()
-        if fds[1] in ready or (deadline is not None and deadline <= time.monotonic()):
+        if servo_fd in ready or (deadline is not None and deadline <= time.monotonic()):
             self.servo.poll()
 
     def ready_processes(self) -> list[str]:
@@ -599,21 +624,24 @@ class PlantEmulator:
             self._faults_applied.add("px4")
             self.px4.faults.drop_input = True
             self.event("fault", "injected: the link towards the vehicle is cut")
+        servo = self.servo
+        if not isinstance(servo, EmulatedMX64):
+            return  # a real servo: nothing to inject (refused at construction)
         if (
             f.winch_overload_at is not None
             and t >= f.winch_overload_at
             and "winch" not in self._faults_applied
         ):
             self._faults_applied.add("winch")
-            with self.servo.lock:
-                self.servo.faults.overload = True
+            with servo.lock:
+                servo.faults.overload = True
             self.event("fault", "injected: the winch servo reports overload")
-        elif "winch" in self._faults_applied and self.servo.faults.overload:
+        elif "winch" in self._faults_applied and servo.faults.overload:
             # a transient overload (a snag): once latched, the load is gone again, so the
             # servo holds after the driver's reboot
-            with self.servo.lock:
-                if self.servo.hardware_error:
-                    self.servo.faults.overload = False
+            with servo.lock:
+                if servo.hardware_error:
+                    servo.faults.overload = False
 
     # --- output ---------------------------------------------------------------------------
     def _frame(self) -> bool:
