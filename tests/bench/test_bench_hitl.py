@@ -12,7 +12,7 @@ from pathlib import Path
 
 from hil.bench import BenchOptions, load_profile, run_bench
 from hil.bus.config import free_tcp_port
-from tests.drivers.test_px4_driver import free_udp_port
+from tests.support import free_udp_port
 
 
 def test_exp2_landing_with_a_pixhawk_in_hitl(tmp_path: Path) -> None:

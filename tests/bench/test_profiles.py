@@ -57,9 +57,7 @@ def test_bad_profiles_name_the_file_and_key(tmp_path: Path, text: str, message: 
         ("[mocap]\nqtm = true\n", "mocap.qtm"),
     ],
 )
-def test_cli_refuses_what_the_profile_cannot_do(
-    tmp_path: Path, text: str, key: str
-) -> None:
+def test_cli_refuses_what_the_profile_cannot_do(tmp_path: Path, text: str, key: str) -> None:
     path = tmp_path / "real.toml"
     path.write_text(text)
     proc = subprocess.run(

@@ -6,7 +6,7 @@ import json
 import math
 import queue
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ from hil.bus import (
     msgs,
 )
 from hil.recording.schema import STATE_COLUMNS
+from tests.support import until
 
 TIMEOUT_S = 5.0
 
@@ -46,15 +47,6 @@ def router() -> Iterator[Router]:
 def pair(router: Router) -> Iterator[tuple[Bus, Bus]]:
     with Bus(router.client_config("alice")) as a, Bus(router.client_config("bob")) as b:
         yield a, b
-
-
-def until(condition: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.002)
-    return True
 
 
 def route(pub: Bus, sub: Bus, q: queue.Queue[Received], probe: str = "probe") -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +18,7 @@ from drivers.mocap import MocapDriver, MocapDriverConfig, StampSource
 from hil.bus import Bus, Received, Router, keys, msgs
 from hil.emulator.qtm import QtmStandin, QtmStandinConfig
 from hil.frames import quat_multiply, rotation_from_quat
+from tests.support import until
 
 US = 1_000
 T0_US = 5_000_000  # frame time of the first checked frame (bus time in µs)
@@ -28,15 +29,6 @@ MOCAP_KEYS = (keys.MOCAP_QUADROTOR, keys.MOCAP_PAYLOAD, keys.MOCAP_PLATFORM)
 QTM_BODIES = ("platform", "wand", "quadrotor", "payload")
 
 Pose = tuple[np.ndarray, np.ndarray]
-
-
-def until(condition: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.002)
-    return True
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import contextlib
 import math
 import queue
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -19,19 +19,11 @@ from drivers.platform import FollowerGains, PlatformDriver, PlatformDriverConfig
 from hil.bus import Bus, ClockSource, Received, Router, keys, msgs
 from hil.emulator.platform import PlatformEmulator, PlatformModel
 from hil.trajectory.base import TrajectorySample
+from tests.support import until
 
 NS = 1_000_000_000
 MS = 1_000_000
 T0 = 1_000 * NS  # bus time at which the follow starts
-
-
-def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.0005)
-    return True
 
 
 class Circle:

@@ -19,6 +19,7 @@ from drivers.base import CycleStatus, DriverError, DriverState
 from drivers.px4 import Px4Driver, Px4DriverConfig, Px4Mapping, px4_mode_name
 from hil.emulator.px4 import Px4Standin, Px4StandinConfig, Px4StandinRunner, ThrustMapping
 from hil.model.params import PlantParams
+from tests.support import free_udp_port
 
 PARAMS = PlantParams()
 G_S = (PARAMS.M + PARAMS.m) * PARAMS.g
@@ -32,12 +33,6 @@ def wait_until(predicate: Callable[[], bool], timeout: float, poll: float = 0.02
             return True
         time.sleep(poll)
     return predicate()
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def driver_config(url: str, **changes: object) -> Px4DriverConfig:

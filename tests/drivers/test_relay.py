@@ -18,20 +18,12 @@ from drivers.base import CycleStatus, DriverError, DriverState
 from drivers.relay import RelayConfig, RelayDriver
 from hil.bus import Bus, HeartbeatPublisher, Received, Router, codec, keys, msgs
 from hil.emulator.electromagnet import Electromagnet, ElectromagnetParams
+from tests.support import until
 
 PIN = 17
 MS = 1_000_000
 DELAY_NS = round(ElectromagnetParams().release_delay_s * 1e9)
 TIMEOUT_S = 5.0
-
-
-def until(condition: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.002)
-    return True
 
 
 class FakeMonotonic:

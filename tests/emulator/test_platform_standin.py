@@ -5,26 +5,17 @@ from __future__ import annotations
 
 import math
 import queue
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
 from hil.bus import Bus, LockstepClock, Received, Router, keys, msgs
 from hil.emulator.platform import PlatformEmulator, PlatformModel, PlatformParams
+from tests.support import until
 
 DT = 0.001
 NS = 1_000_000_000
-
-
-def until(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.002)
-    return True
 
 
 def run(model: PlatformModel, cmd: tuple[float, float, float] | None, seconds: float) -> np.ndarray:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import socket
 import threading
 import time
@@ -332,7 +333,10 @@ def test_serial_link_of_a_pixhawk_on_usb() -> None:
         x = initial_state(np.array([0.0, 0.0, 1.0, 1.0]))
         run(link, x, 0.0, 0.1)
         parser = mavlink2.MAVLink(None)
-        got = parser.parse_buffer(os.read(master, 65536)) or []
+        data = b""
+        while select.select([master], [], [], 0.1)[0]:  # a pty hands its bytes out in chunks
+            data += os.read(master, 65536)
+        got = parser.parse_buffer(data) or []
         sensors = [m for m in got if m.get_type() == "HIL_SENSOR"]
         assert len(sensors) >= 20 and sensors[-1].zacc == pytest.approx(-PARAMS.g, abs=1e-5)
         px4 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
