@@ -32,3 +32,16 @@ def real_data() -> Path:
     if not SHARED_REAL.is_dir():
         pytest.skip(f"third-party logs not present at {SHARED_REAL} (a fresh clone has none)")
     return SHARED_REAL
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Close the buses a failed test left open: their Zenoh threads would keep the test process
+    from exiting. Named, so that the leak is seen."""
+    from hil.bus import Bus
+
+    leaked = Bus.open_buses()
+    for bus in leaked:
+        bus.close()
+    if leaked:
+        names = ", ".join(sorted(b.config.process for b in leaked))
+        print(f"\nconftest: closed {len(leaked)} bus(es) left open by the tests: {names}")

@@ -19,10 +19,11 @@ import enum
 import queue
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import Any, ClassVar
 
 import zenoh
 
@@ -87,7 +88,13 @@ class Subscription:
 
 
 class Bus:
-    """One process's connection to the bench bus."""
+    """One process's connection to the bench bus.
+
+    An open session holds non-daemon threads (Zenoh's callback threads), so a process whose bus
+    is never closed does not exit; :meth:`open_buses` lists the ones still open.
+    """
+
+    _open: ClassVar[weakref.WeakSet[Bus]] = weakref.WeakSet()
 
     def __init__(self, config: BusConfig, clock: Clock | None = None) -> None:
         self.config = config
@@ -117,6 +124,7 @@ class Bus:
                 f"bus ({self.config.process}, {self.config.mode}): cannot open on {where}: {exc}. "
                 "Is the run's router up? (python -m hil.bus.router --listen <endpoint>)"
             ) from exc
+        Bus._open.add(self)
         if self.config.mode == "client":
             self._transport_listener = self._session.info.declare_transport_events_listener(
                 self._on_transport, history=False
@@ -137,6 +145,7 @@ class Bus:
             self._publishers = {}
         if session is None:
             return
+        Bus._open.discard(self)
         for sub in subs:
             sub.close()
         if self._transport_listener is not None:
@@ -148,6 +157,11 @@ class Bus:
 
     def __enter__(self) -> Bus:
         return self.open()
+
+    @classmethod
+    def open_buses(cls) -> list[Bus]:
+        """The buses of this process that are open (not yet closed)."""
+        return list(cls._open)
 
     def __exit__(
         self,

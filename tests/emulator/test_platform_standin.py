@@ -108,9 +108,16 @@ class Standin:
         self.seen = self.bus.subscribe(keys.CMD_PLATFORM_VEL)
 
     def send(self, vx: float, vy: float, wz: float) -> None:
+        """One command, delivered before bus time moves on. Under this harness's bursts (bus
+        time runs as fast as the loop) a sample is rarely dropped on the way (the bus drops
+        rather than blocks): sent again after 0.5 s; the emulator, not the transport, is what
+        these tests check."""
         n = self.seen.delivered
-        self.cmd.publish(keys.CMD_PLATFORM_VEL, msgs.planar_twist(vx, vy, wz))
-        assert until(lambda: self.seen.delivered > n)
+        for _ in range(10):
+            self.cmd.publish(keys.CMD_PLATFORM_VEL, msgs.planar_twist(vx, vy, wz))
+            if until(lambda: self.seen.delivered > n, timeout_s=0.5):
+                return
+        raise AssertionError("cmd_vel not delivered in 10 attempts")
 
     def advance(
         self,

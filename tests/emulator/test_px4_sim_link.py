@@ -301,7 +301,7 @@ def test_hitl_autopilot_closes_the_loop_through_the_link(link: Px4SimLink) -> No
             time.sleep(0.01)
         f, tau = out["last"]
         assert tau[0] < -0.01  # the rate loop, fed by HIL_SENSOR's gyro, pushes back
-        assert autopilot.sensors > 100 and autopilot.outputs_sent == autopilot.sensors
+        assert autopilot.sensors > 100
         assert link.counters.states_sent > 100  # it asked for ground truth, as PX4 does
         driver.deactivate()
     finally:
@@ -310,6 +310,7 @@ def test_hitl_autopilot_closes_the_loop_through_the_link(link: Px4SimLink) -> No
         thread.join(2.0)
         plant_thread.join(2.0)
         autopilot.close()
+    assert autopilot.outputs_sent == autopilot.sensors  # one output per HIL_SENSOR
     assert link.counters.rejected == 0
 
 
