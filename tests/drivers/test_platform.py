@@ -115,7 +115,15 @@ class Lockstep:
             )
         assert until(lambda: self.drv_bus.now_ns() == self.t)
         if not freeze:
-            assert until(lambda: (p := self.driver.pose) is not None and p.t_ns == self.t)
+            # A subscription reaches the router asynchronously: a frame published right after
+            # the driver subscribed can find no route yet (seen under CPU load). Send the same
+            # frame again until it arrives; later frames find the route at once.
+            for _ in range(10):
+                if until(lambda: (p := self.driver.pose) is not None and p.t_ns == self.t, 0.5):
+                    break
+                self.emu_bus.publish(keys.MOCAP_PLATFORM, self.last_pose)
+            else:
+                raise AssertionError(f"the frame at {self.t} ns never reached the driver")
         status = None
         if send:
             n = self.cmds.delivered
