@@ -27,6 +27,7 @@ Environment: ``HIL_DEBUG=1`` prints a failing node's traceback into its log;
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -374,15 +375,15 @@ def run_mocap(args: argparse.Namespace, stop: Stop) -> int:
     from drivers.mocap import MocapDriver, MocapDriverConfig, StampSource
 
     bus = open_bus(args, "mocap")
-    config = MocapDriverConfig(
-        host=args.qtm_host, port=args.qtm_port, stamp=StampSource(args.qtm_stamp)
-    )
+    config = MocapDriverConfig(host=args.qtm_host, stamp=StampSource(args.qtm_stamp))
+    if args.qtm_port is not None:  # else QTM's own port
+        config = dataclasses.replace(config, port=args.qtm_port)
     driver = MocapDriver(config, bus)
     beat = HeartbeatPublisher(bus, "mocap", state=lambda: driver.state.value).start()
     try:
         driver.configure()
         driver.activate()
-        log("mocap", f"streaming 6D from QTM at {args.qtm_host}:{args.qtm_port}")
+        log("mocap", f"streaming 6D from QTM at {config.host}:{config.port}")
         freeze_heap()
         while not stop:
             # a stale stream is the controller's to react to; a lost link is reported here
