@@ -31,6 +31,11 @@ from hil.sim.sensors import MarkerEstimator
 from hil.sim.simulator import DIVERGENCE_ERROR_M, SWING_LIMIT_RAD, make_controller
 
 LOCKSTEP_SILENCE_S = 2.0  # lockstep: no hil/clock this long (wall) aborts
+# Lockstep: how long (wall) a tick waits for its frame. The emulator publishes the frame before
+# the clock, but each subscription's callback runs on its own thread, so the clock can be handled
+# first (it was, in ~25 % of the ticks); a tick without frame is a dropped frame. No frame at all
+# (a blackout, a dropout) costs this wait once per tick.
+LOCKSTEP_FRAME_WAIT_S = 0.02
 GEOFENCE_M = 1.5  # |xi - xi_d| beyond this on any axis aborts the flight
 
 
@@ -71,6 +76,7 @@ class BenchController:
         self.finished = False
         self.aborted: str | None = None
         self._lock = threading.Lock()
+        self._frame_complete = threading.Condition(self._lock)  # a frame has both markers
         self._preflight_lock = threading.Lock()  # flight_start against the hover stream
         self._frames: dict[int, dict[str, Any]] = {}
         self._last_frame_t: float | None = None
@@ -145,6 +151,8 @@ class BenchController:
             if len(self._frames) > 50:
                 self._frames.pop(min(self._frames))
             complete = "quadrotor" in frame and "payload" in frame and name != "platform"
+            if complete:
+                self._frame_complete.notify_all()
         # real time: the tick runs on whichever marker of the pair arrives second (the two keys
         # are delivered by separate Zenoh callbacks, in either order)
         if not self.lockstep and complete:
@@ -154,6 +162,12 @@ class BenchController:
         self._last_clock_mono = time.monotonic()
         t_ns = msgs.stamp_ns(received.msg)
         if t_ns % self.period_ns == 0:
+            if self.flying:  # the frame at t_ns was sent before this clock: wait for it
+                with self._frame_complete:
+                    self._frame_complete.wait_for(
+                        lambda: {"quadrotor", "payload"} <= self._frames.get(t_ns, {}).keys(),
+                        timeout=LOCKSTEP_FRAME_WAIT_S,
+                    )
             self.tick(t_ns)
 
     # --- one controller tick --------------------------------------------------------------

@@ -15,10 +15,11 @@ window before the earlier of the two releases): swing RMS within 4 % and swing m
 13 % over runs (2.83-3.28 vs 2.91 deg theta_y max), e_x RMS 0.91-1.0 of the simulator's,
 e_z max 7.8-8.1 vs 8.2 mm, e_l max 12-16 vs 2.4 mm (the winch), landing offset within 3 mm
 and touchdown speed within 0.02 m/s; the release comes ~0.4 s later (the cable is ~1 cm short
-of l_d, so the payload reaches d_r later on the slow final descent). Lockstep runs are close
-but not bit-repeatable: the spread above is between runs of the same scenario; it starts at
-the first tick in the winch (l_dot differs in the fifth digit) and its source is not found
-yet. (Before the flight waited for the motors to spin up, most runs had e_z max ~36 mm.)
+of l_d, so the payload reaches d_r later on the slow final descent). Those ranges are from
+before each controller tick waited for its frame (a quarter of the ticks ran before their frame
+had been handled, and runs differed); since then runs repeat: swing max 3.00 vs 2.91 deg, e_x
+RMS 10.46 vs 10.5 mm, e_z max 7.78 vs 8.2 mm, e_l max 11.85 mm. The tolerances below are kept
+from the runs that differed.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def test_metrics_agree_with_the_simulator(
     frames = [read_flight(f["log"]).frame for f in (bench_flight, sim_flight)]
     b, s = (flight_metrics(f.filter(pl.col("t") <= t_end)) for f in frames)
     print({k: (round(b[k], 5), round(s[k], 5)) for k in b})
-    # Over runs (lockstep is not bit-repeatable, see the module docstring) the bench's swing
+    # Over runs (before the ticks waited for their frames, see the module docstring) the swing
     # RMS was 0.99-1.04 of the simulator's and its swing max 0.97-1.13 (a peak, so one run's
     # extra sway shows fully): RMS within 10 %, max within 20 %.
     for key in ("theta_x_rms_deg", "theta_y_rms_deg"):
