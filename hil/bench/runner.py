@@ -284,7 +284,10 @@ def run_bench(
         result["metrics"] = flight_metrics(read_flight(log_path).frame)
     if not opts.lockstep and "timing" in summary:
         # NaN (no sample: a real PX4's setpoints never reach the emulator) is null in JSON
-        timing = {k: None if v != v else v for k, v in summary["timing"].items()}
+        timing = {
+            k: None if isinstance(v, float) and math.isnan(v) else v
+            for k, v in summary["timing"].items()
+        }
         result["timing"] = {**timing, "cpu_wakeup": cpu_wakeup}
     return result
 

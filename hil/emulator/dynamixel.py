@@ -47,6 +47,7 @@ plant or is neglected).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import math
 import os
@@ -480,11 +481,9 @@ class MeasuredWinch:
         hold_damping: float = 40.0,  # N s/m: about critical for the 0.17 kg payload
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        from dataclasses import replace
-
         self.params = params
         # the real servo's current loop is in the measurement: no second lag here
-        self.motor = WinchMotor(replace(params, current_time_constant=0.0), l0)
+        self.motor = WinchMotor(dataclasses.replace(params, current_time_constant=0.0), l0)
         self.stale_s = stale_s
         self.hold_stiffness = hold_stiffness
         self.hold_damping = hold_damping

@@ -201,7 +201,7 @@ class PlantEmulator:
                     "PX4 that link does not pass through the emulator"
                 )
             self.px4 = Px4SimLink(SimLinkConfig(url=px4_sim_link), scenario.plant)
-            self.px4.on_event = lambda kind, detail: self.event(kind, detail)
+            self.px4.on_event = self.event
         else:
             self.px4 = Px4Standin(Px4StandinConfig(heartbeat_hz=2.0), scenario.plant)
             self.px4.on_setpoint = self._on_setpoint

@@ -403,14 +403,20 @@ class ImuModel:
 # The MAVLink endpoint.
 
 
-class _Capture:
-    """File-like sink for pymavlink's ``*_send`` methods: keeps the last packet's bytes."""
+class PacketSink:
+    """File-like sink for pymavlink's ``*_send`` methods: collects the packets' bytes until
+    :meth:`take`."""
 
     def __init__(self) -> None:
-        self.data = b""
+        self._data = bytearray()
 
     def write(self, data: bytes) -> None:
-        self.data = bytes(data)
+        self._data += data
+
+    def take(self) -> bytes:
+        """The bytes written since the last take."""
+        data, self._data = bytes(self._data), bytearray()
+        return data
 
 
 def _finite(*values: float) -> bool:
@@ -434,7 +440,7 @@ class Px4Standin:
         self._sock.bind((self.config.host, self.config.port))
         self._sock.setblocking(False)
         self._lock = threading.RLock()
-        self._cap = _Capture()
+        self._cap = PacketSink()
         self._tx = mavlink2.MAVLink(
             self._cap, srcSystem=self.config.sysid, srcComponent=self.config.compid
         )
@@ -680,7 +686,7 @@ class Px4Standin:
         elif isinstance(msg, mavlink2.MAVLink_ping_message):
             if not self.faults.stop_answering and msg.target_system == 0:
                 self._tx.ping_send(msg.time_usec, msg.seq, src[0], src[1])
-                self._queue(self._cap.data)
+                self._queue(self._cap.take())
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         ok = target_system in (0, self.config.sysid) and target_component in (0, self.config.compid)
@@ -724,7 +730,7 @@ class Px4Standin:
         self.counters.commands[cmd] = self.counters.commands.get(cmd, 0) + 1
         result, reply = self._execute(cmd, msg)
         self._tx.command_ack_send(cmd, result, 0, 0, src[0], src[1])
-        self._queue(self._cap.data)
+        self._queue(self._cap.take())
         if reply is not None:
             self._send_message(reply)
 
@@ -857,7 +863,7 @@ class Px4Standin:
             self.counters.autopilot_version_sent += 1
         else:
             return
-        self._queue(self._cap.data)
+        self._queue(self._cap.take())
 
     def _send_imu(self, t: float, x: np.ndarray) -> None:
         imu = self.imu.sample(x)

@@ -54,6 +54,7 @@ from hil.emulator.px4 import (
     RESULT_DENIED,
     ImuModel,
     MotorLag,
+    PacketSink,
     Px4Standin,
     Px4StandinConfig,
     QuadXGeometry,
@@ -141,23 +142,13 @@ class SimLinkCounters:
         return self.bad_data + self.unknown_id + self.rejected_controls
 
 
-class _Capture:
-    """File-like sink for pymavlink's ``*_send``: collects the bytes to write."""
-
-    def __init__(self) -> None:
-        self.data = bytearray()
-
-    def write(self, data: bytes) -> None:
-        self.data += data
-
-
 class _StreamLink:
     """One MAVLink byte stream: a TCP connection (accepted or made) or a serial port."""
 
     def __init__(self, sysid: int, compid: int) -> None:
         self.sock: socket.socket | None = None
         self.port: serial.Serial | None = None
-        self._cap = _Capture()
+        self._cap = PacketSink()
         self.tx = mavlink2.MAVLink(self._cap, srcSystem=sysid, srcComponent=compid)
         self.rx = mavlink2.MAVLink(None)
         self.rx.robust_parsing = True
@@ -203,7 +194,7 @@ class _StreamLink:
 
     def flush(self) -> bool:
         """Write what the ``*_send`` calls queued; False if the peer went away."""
-        data, self._cap.data = bytes(self._cap.data), bytearray()
+        data = self._cap.take()
         if not data:
             return True
         try:
