@@ -445,8 +445,8 @@ class QtmStandin:
     def _offer(self, client: _Client, frame: _Frame) -> None:
         """Send a streamed frame to a client if its frame selection takes it."""
         if not frame.data:
+            self._count("no_more_data_sent")  # before: the client may react at once
             self._send(client, packet(PACKET_NO_MORE_DATA, b""))
-            self._count("no_more_data_sent")
             return
         client.frames_seen += 1
         if (client.frames_seen - 1) % client.divisor:
@@ -460,8 +460,8 @@ class QtmStandin:
                 return
             due += period
             client.next_due_us = due if due > frame.t_us else frame.t_us + period
+        self._count("frames_sent")  # counted first, like every packet a client may react to
         self._send(client, frame.data)
-        self._count("frames_sent")
 
     def _accept(self) -> None:
         try:
@@ -617,11 +617,11 @@ class QtmStandin:
             data = self._last_frame if self._measuring else None
         self._count("commands")
         if data is None:
+            self._count("no_more_data_sent")  # before: the client may react at once
             self._send(client, packet(PACKET_NO_MORE_DATA, b""))
-            self._count("no_more_data_sent")
         else:
-            self._send(client, data)
             self._count("frames_sent")
+            self._send(client, data)
 
     def _stream_frames(self, client: _Client, args: list[str]) -> None:
         if args == ["stop"]:
@@ -663,8 +663,8 @@ class QtmStandin:
         with self._lock:
             measuring = bool(self._measuring)
         if not measuring:
+            self._count("no_more_data_sent")  # before: the client may react at once
             self._send(client, packet(PACKET_NO_MORE_DATA, b""))
-            self._count("no_more_data_sent")
 
     def _reply(self, client: _Client, text: str) -> None:
         self._count("commands")
