@@ -216,7 +216,14 @@ def run_bench(
                     procs["emulator"].popen.kill()
                     killed = True
                     say(f"fault: emulator killed at t = {t_flight:.2f} s")
-            dead = [p for p in procs.values() if not p.alive]
+            # After the end of the flight the controller ends by itself (exit 0) and may do so
+            # before the emulator's summary has arrived: that is not a failure.
+            over = "flight_end" in kinds
+            dead = [
+                p
+                for p in procs.values()
+                if not p.alive and not (over and p.role != "emulator" and p.popen.returncode == 0)
+            ]
             if dead:
                 p = dead[0]
                 status = "failed"
