@@ -101,5 +101,7 @@ def test_emulator_killed_mid_flight(hover_scenario: Path, tmp_path: Path) -> Non
     assert any(e["kind"] == "px4_fault" and "heartbeat" in e["detail"] for e in r["events"])
     t, _ = state_rows(r)
     assert FAULT_AT_S - 0.1 < t[-1] < FAULT_AT_S + 1.0  # salvaged up to the kill
-    assert all(code == 0 for role, code in r["exit_codes"].items() if role != "emulator")
+    assert all(code == 0 for role, code in r["exit_codes"].items() if role != "emulator"), r[
+        "exit_codes"
+    ]
     assert_payload_held(r)
