@@ -57,6 +57,7 @@ from hil.model.state import (
     C_FL,
     C_TAU,
     IL,
+    IL_DOT,
     IOMEGA,
     IP_PAYLOAD,
     IQDOT,
@@ -124,9 +125,10 @@ TD_DX, TD_DY, TD_VREL = 0, 1, 2  # offset from the platform centre, relative vel
 TD_SIZE = 5
 
 
-@njit(cache=True, error_model="numpy")
-def _outer_accel_kernel(q, qd, F0, F1, F2, f_l, p, env, out):  # pragma: no cover - compiled
-    """q_ddot of (7) for the attached payload; also returns the cable tension."""
+@njit(cache=True, error_model="numpy", inline="always")
+def _outer_accel_kernel(x, F0, F1, F2, f_l, p, env, out):  # pragma: no cover - compiled
+    """q_ddot of (7) for the attached payload at q = x[0:6], qdot = x[6:12] (the state's
+    layout); also returns the cable tension."""
     M = p[P_M]
     m = p[P_m]
     g = p[P_g]
@@ -135,10 +137,10 @@ def _outer_accel_kernel(q, qd, F0, F1, F2, f_l, p, env, out):  # pragma: no cove
     dx, dy, dz, dl = p[P_DX], p[P_DX + 1], p[P_DX + 2], p[P_DX + 3]
     dp = p[P_DP]
     wx, wy, wz = env[E_WIND], env[E_WIND + 1], env[E_WIND + 2]
-    l = q[3]
-    sx, cx = math.sin(q[4]), math.cos(q[4])
-    sy, cy = math.sin(q[5]), math.cos(q[5])
-    ld, tx, ty = qd[3], qd[4], qd[5]
+    l = x[IX + 3]
+    sx, cx = math.sin(x[IX + 4]), math.cos(x[IX + 4])
+    sy, cy = math.sin(x[IX + 5]), math.cos(x[IX + 5])
+    ld, tx, ty = x[IQDOT + 3], x[IQDOT + 4], x[IQDOT + 5]
     # u, du/dthx, du/dthy and second derivatives
     u0, u1, u2 = sx * cy, sy, -cx * cy
     a0, a1, a2 = cx * cy, 0.0, sx * cy  # u_x
@@ -152,16 +154,16 @@ def _outer_accel_kernel(q, qd, F0, F1, F2, f_l, p, env, out):  # pragma: no cove
     jd1 = c1 * (tx * a1 + ty * b1) + l * (ty * ty * yy1)
     jd2 = c1 * (tx * a2 + ty * b2) + l * (tx * tx * xx2 + 2.0 * tx * ty * xy2 + ty * ty * yy2)
     # payload velocity and its resistance
-    vp0 = qd[0] + ld * u0 + l * (tx * a0 + ty * b0)
-    vp1 = qd[1] + ld * u1 + l * (tx * a1 + ty * b1)
-    vp2 = qd[2] + ld * u2 + l * (tx * a2 + ty * b2)
+    vp0 = x[IQDOT + 0] + ld * u0 + l * (tx * a0 + ty * b0)
+    vp1 = x[IQDOT + 1] + ld * u1 + l * (tx * a1 + ty * b1)
+    vp2 = x[IQDOT + 2] + ld * u2 + l * (tx * a2 + ty * b2)
     fp0 = -dp * (vp0 - wx) + env[E_FPAYLOAD]
     fp1 = -dp * (vp1 - wy) + env[E_FPAYLOAD + 1]
     fp2 = -dp * (vp2 - wz) + env[E_FPAYLOAD + 2]
     # R1 (xi rows) and R2 (eta rows)
-    r10 = F0 - dx * (qd[0] - wx) + env[E_FQUAD] + fp0 - m * jd0
-    r11 = F1 - dy * (qd[1] - wy) + env[E_FQUAD + 1] + fp1 - m * jd1
-    r12 = F2 - dz * (qd[2] - wz) + env[E_FQUAD + 2] + fp2 - (M + m) * g - m * jd2
+    r10 = F0 - dx * (x[IQDOT + 0] - wx) + env[E_FQUAD] + fp0 - m * jd0
+    r11 = F1 - dy * (x[IQDOT + 1] - wy) + env[E_FQUAD + 1] + fp1 - m * jd1
+    r12 = F2 - dz * (x[IQDOT + 2] - wz) + env[E_FQUAD + 2] + fp2 - (M + m) * g - m * jd2
     # J^T (f_p - m g e3 - m Jdot eta)
     h0 = fp0 - m * jd0
     h1 = fp1 - m * jd1
@@ -200,7 +202,7 @@ def _outer_accel_kernel(q, qd, F0, F1, F2, f_l, p, env, out):  # pragma: no cove
     return dl * ld - f_l + m_w * out[3]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _thrust_dir(x):  # pragma: no cover - compiled
     """R e3 of the state's attitude quaternion (:func:`hil.frames.body_z_axis_world`)."""
     return body_z_axis_world(x[IQW], x[IQW + 1], x[IQW + 2], x[IQW + 3])
@@ -210,7 +212,9 @@ def _thrust_dir(x):  # pragma: no cover - compiled
 # in supply_current_bounds there: clear the __pycache__ folders after editing it
 _supply_current_bounds = njit(cache=True, error_model="numpy")(supply_current_bounds)
 # the same for the disturbances' schedule (:mod:`hil.model.disturbances`)
-apply_disturbances = njit(cache=True, error_model="numpy")(disturbances.apply_disturbances)
+apply_disturbances = njit(cache=True, error_model="numpy", inline="always")(
+    disturbances.apply_disturbances
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -246,7 +250,7 @@ def servo_force(i_cmd, l_dot, driven, w, o):  # pragma: no cover - compiled
     return -(w[o + W_KT] * current - friction) / r, current, saturated
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def cable_force(x, cmd, p, env):  # pragma: no cover - compiled
     """(f_l applied to the cable axis, winch current (A), current at the supply limit): cmd[C_FL]
     itself without the winch model, else the servo's force (:mod:`hil.model.winch`)."""
@@ -260,7 +264,7 @@ def cable_force(x, cmd, p, env):  # pragma: no cover - compiled
     return servo_force(i_cmd, x[IQDOT + 3], driven, p, P_W)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover - compiled
     """dx/dt of the full hybrid state for the command cmd = [f, tau_x, tau_y, tau_z, f_l].
 
@@ -274,16 +278,14 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     r0, r1, r2 = _thrust_dir(x)
     F0, F1, F2 = f * r0, f * r1, f * r2
     mode = x[PAYLOAD_MODE]
-    q = x[IX:IQDOT]
-    qd = x[IQDOT:IQW]
     tension = np.nan
     stop = False
     for i in range(6):
-        dx_out[i] = qd[i]
+        dx_out[i] = x[IQDOT + i]
     if mode == PAYLOAD_ON_CABLE:
         f_l, _, _ = cable_force(x, cmd, p, env)
-        tension = _outer_accel_kernel(q, qd, F0, F1, F2, f_l, p, env, accel_tmp)
-        l, ld = q[3], qd[3]
+        tension = _outer_accel_kernel(x, F0, F1, F2, f_l, p, env, accel_tmp)
+        l, ld = x[IL], x[IL_DOT]
         lmin, lmax = p[P_LMIN], p[P_LMAX]
         pushing_out = l >= lmax and ld >= -END_STOP_RATE_EPS and accel_tmp[3] > 0.0
         pushing_in = l <= lmin and ld <= END_STOP_RATE_EPS and accel_tmp[3] < 0.0
@@ -291,7 +293,7 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
             # The end stop adds the force lam on the l row that keeps l_ddot = 0; q_ddot is
             # affine in f_l, so one more evaluation gives the response to a unit force.
             resp = np.empty(6)
-            _outer_accel_kernel(q, qd, F0, F1, F2, f_l + 1.0, p, env, resp)
+            _outer_accel_kernel(x, F0, F1, F2, f_l + 1.0, p, env, resp)
             s = resp[3] - accel_tmp[3]
             lam = -accel_tmp[3] / s
             for i in range(6):
@@ -307,9 +309,9 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     else:
         # Quadrotor alone; the winch holds the (now empty) cable, swing angles are frozen.
         w0, w1, w2 = env[E_WIND], env[E_WIND + 1], env[E_WIND + 2]
-        dx_out[6] = (F0 - p[P_DX] * (qd[0] - w0) + env[E_FQUAD]) / M
-        dx_out[7] = (F1 - p[P_DX + 1] * (qd[1] - w1) + env[E_FQUAD + 1]) / M
-        dx_out[8] = (F2 - p[P_DX + 2] * (qd[2] - w2) + env[E_FQUAD + 2]) / M - g
+        dx_out[6] = (F0 - p[P_DX] * (x[IQDOT] - w0) + env[E_FQUAD]) / M
+        dx_out[7] = (F1 - p[P_DX + 1] * (x[IQDOT + 1] - w1) + env[E_FQUAD + 1]) / M
+        dx_out[8] = (F2 - p[P_DX + 2] * (x[IQDOT + 2] - w2) + env[E_FQUAD + 2]) / M - g
         for i in range(3, 6):
             dx_out[i] = 0.0
             dx_out[6 + i] = 0.0
@@ -340,7 +342,7 @@ def _derivative_kernel(x, cmd, p, env, dx_out, accel_tmp):  # pragma: no cover -
     return tension, stop
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _sync_payload(x):  # pragma: no cover - compiled
     """Set the payload position and velocity from q, qdot (payload on the cable)."""
     l = x[IL]
@@ -365,13 +367,19 @@ def rk4_step(x, cmd, p, env, h, t_since_tick, td_info, work):  # pragma: no cove
     footprint (or the ground) touches down and ``td_info`` gets the offset and relative velocity.
     ``work`` is a (6, STATE_SIZE) scratch array.
     """
+    return _rk4_step(
+        x, cmd, p, env, h, t_since_tick, td_info, work[0], work[1], work[2], work[3], work[4],
+        work[5, 0:6],
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rk4_step(
+    x, cmd, p, env, h, t_since_tick, td_info, k1, k2, k3, k4, xt, tmp
+):  # pragma: no cover - compiled
+    """:func:`rk4_step` with its scratch rows given (the stages k1..k4, the stage state xt and a
+    6-vector), so that a loop of steps makes no array views per step."""
     n = STATE_SIZE
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    xt = work[4]
-    tmp = work[5, 0:6]
     _derivative_kernel(x, cmd, p, env, k1, tmp)
     for i in range(n):
         xt[i] = x[i] + 0.5 * h * k1[i]
@@ -415,8 +423,8 @@ def rk4_step(x, cmd, p, env, h, t_since_tick, td_info, work):  # pragma: no cove
             a1 = np.empty(6)
             r0_, r1_, r2_ = _thrust_dir(x)
             f0, f1, f2 = cmd[C_F] * r0_, cmd[C_F] * r1_, cmd[C_F] * r2_
-            _outer_accel_kernel(x[IX:IQDOT], x[IQDOT:IQW], f0, f1, f2, cmd[C_FL], p, env, a0)
-            _outer_accel_kernel(x[IX:IQDOT], x[IQDOT:IQW], f0, f1, f2, cmd[C_FL] + 1.0, p, env, a1)
+            _outer_accel_kernel(x, f0, f1, f2, cmd[C_FL], p, env, a0)
+            _outer_accel_kernel(x, f0, f1, f2, cmd[C_FL] + 1.0, p, env, a1)
             scale = x[IQDOT + 3] / (a1[3] - a0[3])
             for i in range(6):
                 x[IQDOT + i] -= scale * (a1[i] - a0[i])
@@ -473,6 +481,11 @@ def rk4_step(x, cmd, p, env, h, t_since_tick, td_info, work):  # pragma: no cove
     return flags
 
 
+# rows of the scratch array of ``advance_using``: RK4's stages (6) and the touchdown records
+ADVANCE_WORK_ROWS = 7
+_TD_ROW = 6  # work[6, 0:TD_SIZE]: first touchdown of the call; work[6, 8:8+TD_SIZE]: the step's
+
+
 @njit(cache=True, error_model="numpy")
 def advance(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind):  # pragma: no cover - compiled
     """Advance x by n_steps RK4 steps from time t0 under a constant command (zero-order hold).
@@ -481,22 +494,31 @@ def advance(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind):  # pragma: n
     plant step. Returns the OR of the step flags, the tension at the end (NaN off the cable) and
     the touchdown info of the first touchdown in the interval (NaN when none).
     """
-    td = np.full(TD_SIZE, np.nan)
-    td_step = np.full(TD_SIZE, np.nan)
+    work = np.empty((ADVANCE_WORK_ROWS, STATE_SIZE))
+    return advance_using(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind, work)
+
+
+@njit(cache=True, error_model="numpy")
+def advance_using(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind, work):  # pragma: no cover
+    """:func:`advance` with the caller's scratch ``work`` (ADVANCE_WORK_ROWS, STATE_SIZE), so
+    that a loop calling it allocates nothing; the touchdown info returned is a view into it."""
+    td = work[_TD_ROW, 0:TD_SIZE]
+    td_step = work[_TD_ROW, 8 : 8 + TD_SIZE]
+    for i in range(TD_SIZE):
+        td[i] = np.nan
+        td_step[i] = np.nan
     flags = 0
-    work = np.empty((6, STATE_SIZE))
+    k1, k2, k3, k4, xt, tmp = work[0], work[1], work[2], work[3], work[4], work[5, 0:6]
     for k in range(n_steps):
         apply_disturbances(env, t0 + k * h, impulses, gusts, wind, E_WIND, E_FQUAD, E_FPAYLOAD)
-        fk = rk4_step(x, cmd, p, env, h, k * h, td_step, work)
+        fk = _rk4_step(x, cmd, p, env, h, k * h, td_step, k1, k2, k3, k4, xt, tmp)
         if (fk & (FLAG_TOUCHDOWN_PLATFORM | FLAG_TOUCHDOWN_GROUND)) and math.isnan(td[0]):
             for i in range(TD_SIZE):
                 td[i] = td_step[i]
         flags |= fk
         if fk & FLAG_NONFINITE:
             break
-    tmp = np.empty(6)
-    dx = np.empty(STATE_SIZE)
-    tension, _ = _derivative_kernel(x, cmd, p, env, dx, tmp)
+    tension, _ = _derivative_kernel(x, cmd, p, env, k1, tmp)
     return flags, tension, td
 
 
@@ -510,12 +532,10 @@ def cable_axis_response(x, cmd, p, env):  # pragma: no cover - compiled
     """
     r0, r1, r2 = _thrust_dir(x)
     f = cmd[C_F]
-    q = x[IX:IQDOT]
-    qd = x[IQDOT:IQW]
     out = np.empty(6)
-    _outer_accel_kernel(q, qd, f * r0, f * r1, f * r2, cmd[C_FL], p, env, out)
+    _outer_accel_kernel(x, f * r0, f * r1, f * r2, cmd[C_FL], p, env, out)
     a_l = out[3]
-    _outer_accel_kernel(q, qd, f * r0, f * r1, f * r2, cmd[C_FL] + 1.0, p, env, out)
+    _outer_accel_kernel(x, f * r0, f * r1, f * r2, cmd[C_FL] + 1.0, p, env, out)
     return a_l, out[3] - a_l
 
 
@@ -556,8 +576,7 @@ def outer_loop_accel(
     out = np.empty(6)
     F = np.ascontiguousarray(force[0:3], dtype=float)
     _outer_accel_kernel(
-        np.ascontiguousarray(q, dtype=float),
-        np.ascontiguousarray(qdot, dtype=float),
+        np.concatenate([np.asarray(q, dtype=float)[0:6], np.asarray(qdot, dtype=float)[0:6]]),
         float(F[0]),
         float(F[1]),
         float(F[2]),
@@ -718,6 +737,7 @@ __all__ = [
     "PAYLOAD_FREE",
     "PAYLOAD_ON_GROUND",
     "advance",
+    "advance_using",
     "cable_tension",
     "coriolis_matrix",
     "gravity_vector",

@@ -26,7 +26,7 @@ def filtered_rate(
     (value_new - value_prev) / dt`` with ``a = tau / (tau + dt)``.
 
     Plain array arithmetic that numba compiles as it stands (the batch kernel's sensor model
-    calls its compiled form, :data:`hil.sim.batch.filtered_rate_compiled`).
+    calls its compiled form, :data:`hil.sim.kernel.filtered_rate_compiled`).
     """
     a = tau_s / (tau_s + dt)
     return a * rate_prev + (1.0 - a) * (value_new - value_prev) / dt

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hil.model import dynamics as dyn
-from hil.sim import simulate
+from hil.sim import kernel, simulate
 from hil.sim.reference import platform_state, reference_rows
 from tests.conftest import scenario
 
@@ -23,13 +23,15 @@ def test_each_integration_call_starts_with_the_platform_where_it_is(
         sc, sensor=dataclasses.replace(sc.sensor, enabled=True), duration_s=4.0
     )
     calls: list[tuple[float, np.ndarray]] = []
-    advance = dyn.advance
+    advance = dyn.advance_using
 
-    def recording_advance(x, cmd, p, env, h, n, t0, *rest):  # type: ignore[no-untyped-def]
+    def recording_advance(x, cmd, p, env, h, n, t0, *rest):
         calls.append((float(t0), env[dyn.E_PLAT : dyn.E_PLAT + 2].copy()))
         return advance(x, cmd, p, env, h, n, t0, *rest)
 
-    monkeypatch.setattr(dyn, "advance", recording_advance)
+    # the flight loop's Python form, which calls the plant through the patched module attribute
+    monkeypatch.setattr(kernel, "fly", kernel.fly.py_func)
+    monkeypatch.setattr(dyn, "advance_using", recording_advance)
     simulate(sc)
     between = [(t, xy) for t, xy in calls if round(t * 1000) % 10]  # calls at frames only
     assert len(between) > 300

@@ -21,23 +21,24 @@ BOUND_S = 0.1
 KILLS = 6
 
 # ``hil sim`` (hil.cli.main, the same code path as the ``hil`` command) with one instrument:
-# after every plant integration call the flight time it reached is stored in a file mapped
-# shared (np.memmap); the kernel keeps those pages when the process is killed.
+# after every call of the compiled flight loop the flight time it reached is stored in a file
+# mapped shared (np.memmap); the kernel keeps those pages when the process is killed.
 CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    import hil.model.dynamics as dyn
+    import hil.sim.kernel as kernel
 
     reached = np.memmap(sys.argv[1], dtype=np.float64, mode="r+", shape=(1,))
-    _advance = dyn.advance
+    _fly = kernel.fly
 
-    def advance(x, cmd, p, env, h, n, t, *rest):
-        out = _advance(x, cmd, p, env, h, n, t, *rest)
-        reached[0] = t + n * h
-        return out
+    def fly(*args):
+        done = _fly(*args)
+        h, loop_i = args[12], args[23]  # fly's arguments h and LI
+        reached[0] = loop_i[kernel.LI_STEP] * h
+        return done
 
-    dyn.advance = advance
+    kernel.fly = fly
     from hil.cli import main
     raise SystemExit(main(sys.argv[2:]))
     """
@@ -48,9 +49,10 @@ def test_sigkill_mid_flight_loses_at_most_0_1_s(tmp_path: Path) -> None:
     """Kill ``hil sim`` at seeded random flight times; the salvaged file reaches the flight
     time the simulator had reached at the kill, less at most 0.1 s.
 
-    The measurement: the child stores, after each plant integration call (``dyn.advance``, at
-    most one controller tick or record interval of 10 ms long), the flight time that call
-    reached, in a shared memory-mapped file. The parent waits until that value passes a
+    The measurement: the child stores, after each call of the compiled flight loop
+    (``hil.sim.kernel.fly``, one block of at most ``SINK_INTERVAL_S`` = 0.05 s between two
+    calls of the recording's sink), the flight time that call reached, in a shared
+    memory-mapped file. The parent waits until that value passes a
     random target, sends SIGKILL and, once the child is dead, reads the last value stored:
     the flight time of the last completed plant step before the kill (the simulator can have
     been at most one call further, partway). That is compared with the newest row the
