@@ -74,11 +74,21 @@ class LoadedFlight:
         return f"{sc} {ctrl}" if sc and ctrl else self.path.stem
 
 
+# the frame columns :func:`analyse` reads (besides t): phases, checks, Table II / III metrics
+ANALYZE_COLUMNS = (
+    "x", "y", "z", "l", "theta_x", "theta_y", "payload_mode", "x_d", "y_d", "z_d", "l_d",
+)  # fmt: skip
+
+
 def load(
-    path: str | Path, options: ReadOptions | None = None, profile: Profile | None = None
+    path: str | Path,
+    options: ReadOptions | None = None,
+    profile: Profile | None = None,
+    columns: Sequence[str] | None = None,
 ) -> LoadedFlight:
     """Ingest any log the analysis package reads (see :mod:`analysis.ingest`); ``profile``
-    (already resolved) takes the place of ``options.profile``."""
+    (already resolved) takes the place of ``options.profile``; ``columns``: the frame columns
+    the caller needs (see :func:`analysis.ingest.load_flight`; None: all)."""
     import warnings as _warnings
 
     from analysis.ingest import load_flight
@@ -87,7 +97,7 @@ def load(
     prof = profile if profile is not None else opts.resolved()
     with _warnings.catch_warnings():
         _warnings.simplefilter("ignore")  # the warnings are in the flight, and printed from it
-        flight = load_flight(Path(path), prof, opts.kind)
+        flight = load_flight(Path(path), prof, opts.kind, columns)
     return LoadedFlight(
         path=Path(path),
         kind=flight.kind,
@@ -105,16 +115,17 @@ def load_many(
     options: ReadOptions | None = None,
     progress: Callable[[float], None] | None = None,
     share: float = 1.0,
+    columns: Sequence[str] | None = None,
 ) -> tuple[list[LoadedFlight], list[dict[str, str]]]:
     """Every log that reads, and ``{"log", "error"}`` for each that does not (a user error:
-    bad input; anything else is a bug and propagates)."""
+    bad input; anything else is a bug and propagates); ``columns`` as :func:`load`."""
     opts = options or ReadOptions()
     prof = opts.resolved()
     good: list[LoadedFlight] = []
     bad: list[dict[str, str]] = []
     for i, p in enumerate(paths):
         try:
-            good.append(load(p, opts, prof))
+            good.append(load(p, opts, prof, columns))
         except Exception as exc:
             if user_error_code(exc) is None:
                 raise
@@ -272,7 +283,7 @@ def analyze(
 ) -> dict[str, Any]:
     """Metrics of every flight: ``{"flights": [entry, ...], "failed": [{"log", "error"}]}``
     (a log whose ``--window`` / ``--mode`` selects nothing is one of the failed)."""
-    flights, failed = load_many(paths, options, progress)
+    flights, failed = load_many(paths, options, progress, columns=ANALYZE_COLUMNS)
     entries = []
     for f in flights:
         try:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,13 +25,16 @@ if TYPE_CHECKING:
     from hil.recording import Flight
 
 
-def flight_from_mcap_hil(path: str | os.PathLike[str], profile: Profile) -> IngestedFlight:
-    """One of our own MCAP recordings (``hil.recording.read_flight``; the profile is unused)."""
-    from hil.recording import RecordingError, read_flight
+def flight_from_mcap_hil(
+    path: str | os.PathLike[str], profile: Profile, columns: Collection[str] | None = None
+) -> IngestedFlight:
+    """One of our own MCAP recordings (``hil.recording.read_flight``; the profile is unused);
+    ``columns``: only these are decoded (and ``t``)."""
+    from hil.recording import FIXED_TOPICS, RecordingError, read_flight
 
     path = Path(path)
     try:
-        flight = read_flight(path)
+        flight = read_flight(path, columns)
     except RecordingError as exc:
         raise IngestError(str(exc)) from exc
     warnings: list[str] = []
@@ -42,7 +45,10 @@ def flight_from_mcap_hil(path: str | os.PathLike[str], profile: Profile) -> Inge
             f"recording salvaged: {salvage.lost_bytes} of {salvage.file_bytes} bytes unread, "
             f"{salvage.corrupt_chunks} corrupt chunks skipped{detail}"
         )
-    warnings += _channel_check(flight, set(flight.frame.columns))
+    present = set(flight.frame.columns)
+    if columns is not None:  # the columns not decoded are there when their topic is
+        present |= {c for t in flight.topics if t in FIXED_TOPICS for c in FIXED_TOPICS[t].fields}
+    warnings += _channel_check(flight, present)
     meta = {**flight.metadata, "start_ns": flight.start_ns, "complete": salvage.complete}
     return IngestedFlight(
         flight.frame, "mcap-hil", path, meta, [], list(flight.events), warnings=warnings
@@ -112,11 +118,14 @@ def load_flight(
     path: str | os.PathLike[str],
     profile: Profile | str | os.PathLike[str] | None = None,
     kind: str | None = None,
+    columns: Collection[str] | None = None,
 ) -> IngestedFlight:
     """Ingest one flight log into the canonical frame.
 
     ``profile``: a :class:`Profile` or the path of a TOML profile (topic and body mapping,
-    derivative settings); ``kind``: force a format (one of ``KINDS``) instead of detecting it.
+    derivative settings); ``kind``: force a format (one of ``KINDS``) instead of detecting it;
+    ``columns``: the frame columns the caller uses (besides ``t``): our recordings decode only
+    those (a long recording's other columns never take memory), other formats give them all.
     Raises :class:`IngestError` for an unknown format or nothing usable; data lost to
     truncation or corruption is reported with an ``IngestWarning`` and in ``notes``.
     """
@@ -134,7 +143,10 @@ def load_flight(
     else:
         prof = load_profile(profile)
     try:
-        flight = reader_of(kind)(path, prof)
+        if kind == "mcap-hil" and columns is not None:
+            flight = flight_from_mcap_hil(path, prof, columns)
+        else:
+            flight = reader_of(kind)(path, prof)
     except (IngestError, MemoryError, RecursionError):
         raise
     except Exception as exc:

@@ -2,8 +2,11 @@
 
 The file is read front to back record by record (no summary needed), so a file whose
 writer was killed is salvaged: everything up to the last intact record is used, the rest is
-reported in ``Flight.salvage`` and by a :class:`RecordingWarning`. Each topic's payloads are
-gathered from the chunks and decoded in one numpy call (:mod:`hil.recording.cdr`).
+reported in ``Flight.salvage`` and by a :class:`RecordingWarning`. One chunk is held and
+decompressed at a time: the fixed-layout messages in it are decoded straight into
+preallocated columns (sized from the summary's message counts when the file has one), so no
+payload bytes are kept; ``columns=`` decodes only the fields asked for. Other payloads (events,
+anything else) are kept as bytes and decoded per topic.
 
 ``Flight.metadata`` is the start metadata ``"hil"`` with the run's outcome ``"hil_run"``
 (``status``, ``reason``, ...) written at the end merged over it; a file whose writer was killed
@@ -16,18 +19,27 @@ import os
 import struct
 import warnings
 import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from functools import cache
 from io import BytesIO
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import polars as pl
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Header, Metadata, Schema
+from mcap.records import Channel, Chunk, Footer, Header, Metadata, Schema, Statistics
 
-from hil.recording.cdr import NS_PER_S, FixedLayout, decode
+from hil.recording.cdr import (
+    ENCAPSULATION_CDR_LE,
+    NS_PER_S,
+    FixedLayout,
+    decode,
+    payload_dtype,
+)
 from hil.recording.errors import RecordingError
 from hil.recording.messages import (
     EVENTS_TOPIC,
@@ -45,6 +57,7 @@ from hil.recording.writer import (
     MCAP_MAGIC,
     METADATA_NAME,
     RUN_METADATA_NAME,
+    _message_dtype,
 )
 
 _STAMP = "_stamp_ns"
@@ -94,16 +107,92 @@ class Flight:
     # adds a second name), and its messages read; ids with messages but no record included
     channel_topics: dict[int, set[str]] = field(default_factory=dict)
     channel_messages: dict[int, int] = field(default_factory=dict)
+    topics: list[str] = field(default_factory=list)  # the topics of the file's channels
+
+
+@cache
+def _record_view_dtype(n_fields: int) -> np.dtype:
+    """Structured dtype of one whole message record carrying ``stamp + n_fields float64``."""
+    return _message_dtype(payload_dtype(n_fields))
+
+
+_CDR_HEADER = np.frombuffer(ENCAPSULATION_CDR_LE, dtype=np.uint8)
+
+
+class _Columns:
+    """One fixed-layout channel decoded chunk by chunk into preallocated columns.
+
+    ``keep``: the indices of the float64 fields stored (the others are skipped when decoded);
+    ``stamps``: whether the stamps are stored (a topic none of whose fields is wanted only
+    counts its messages). The columns are one Fortran-order block, so each is contiguous.
+    """
+
+    def __init__(self, n_fields: int, keep: tuple[int, ...], stamps: bool, capacity: int):
+        self.n_fields = n_fields
+        self.payload_size = int(payload_dtype(n_fields).itemsize)
+        self.keep = keep
+        self.stamps = stamps
+        self.n = 0
+        self._t_ns = np.empty(capacity if stamps else 0, dtype=np.int64)
+        self._values = np.empty((capacity if keep else 0, len(keep)), dtype=np.float64, order="F")
+        self._capacity = capacity
+
+    def append(self, records: np.ndarray) -> bool:
+        """Decode message records of this channel (:func:`_record_view_dtype`); False (nothing
+        taken) when their payloads are not all little-endian CDR."""
+        payloads = records["payload"]
+        if np.any(payloads["encapsulation"] != _CDR_HEADER):
+            return False
+        count = payloads.shape[0]
+        self._reserve(count)
+        i, j = self.n, self.n + count
+        if self.stamps:
+            sec = payloads["sec"].astype(np.int64)
+            self._t_ns[i:j] = sec * NS_PER_S + payloads["nanosec"]
+        values = payloads["values"]
+        for column, k in enumerate(self.keep):
+            self._values[i:j, column] = values[:, k]
+        self.n = j
+        return True
+
+    def _reserve(self, count: int) -> None:
+        """Room for ``count`` more messages (the capacity doubles when the hint was short)."""
+        if self.n + count <= self._capacity:
+            return
+        capacity = max(self.n + count, 2 * self._capacity, 1024)
+        if self.stamps:
+            t_ns = np.empty(capacity, dtype=np.int64)
+            t_ns[: self.n] = self._t_ns[: self.n]
+            self._t_ns = t_ns
+        if self.keep:
+            values = np.empty((capacity, len(self.keep)), dtype=np.float64, order="F")
+            values[: self.n] = self._values[: self.n]
+            self._values = values
+        self._capacity = capacity
+
+    def result(self) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Stamps (int64 ns) and the kept columns (float64), each contiguous, in file order
+        (views: capacity never written to is never resident either)."""
+        return self._t_ns[: self.n], [self._values[: self.n, k] for k in range(len(self.keep))]
 
 
 @dataclass
 class _Scan:
     path: Path
+    file_bytes: int = 0
+    columns: frozenset[str] | None = None  # fixed-layout fields to decode (None: all)
+    capacity: dict[int, int] = field(default_factory=dict)  # messages per channel (summary)
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)  # the last record of each id
     channel_topics: dict[int, set[str]] = field(default_factory=dict)  # every record's topic
-    # per channel: blocks of payloads, each a (k, payload size) uint8 array, in file order
+    decoded: dict[int, _Columns] = field(default_factory=dict)  # fixed-layout channels
+    # other channels (and bad runs of fixed-layout ones): blocks of payloads, each a
+    # (k, payload size) uint8 array, in file order
     payloads: dict[int, list[np.ndarray]] = field(default_factory=dict)
+    # runs of message records (their bytes) waiting to be decoded into ``decoded``, per channel
+    pending: dict[int, list[np.ndarray]] = field(default_factory=dict)
+    pending_bytes: int = 0
+    shapes: dict[int, _Shape] = field(default_factory=dict)  # chunk shapes seen, by length
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     salvage: Salvage | None = None
 
@@ -115,28 +204,103 @@ class _Scan:
         self.channel_topics.setdefault(channel.id, set()).add(channel.topic)
 
     def message_counts(self) -> dict[int, int]:
-        return {cid: sum(b.shape[0] for b in blocks) for cid, blocks in self.payloads.items()}
+        counts = {cid: sink.n for cid, sink in self.decoded.items()}
+        for cid, blocks in self.payloads.items():
+            counts[cid] = counts.get(cid, 0) + sum(b.shape[0] for b in blocks)
+        return counts
 
-    def add_payload(self, channel_id: int, payload: bytes) -> None:
-        block = np.frombuffer(payload, dtype=np.uint8).reshape(1, len(payload))
+    def add_messages(self, channel_id: int, data: bytes, pos: int, count: int, size: int) -> None:
+        """``count`` message records of one channel, ``size`` bytes each, at ``data[pos:]``:
+        queued for decoding into the channel's columns, or kept as payload bytes."""
+        sink = self._sink(channel_id, size - 9 - _MESSAGE_HEAD_BYTES)
+        if sink is None:
+            self._keep_payloads(channel_id, np.frombuffer(data, np.uint8, count * size, pos))
+            return
+        records = np.frombuffer(data, np.uint8, count * size, pos)
+        self.pending.setdefault(channel_id, []).append(records)
+        self.pending_bytes += count * size
+        if self.pending_bytes >= _BATCH_BYTES:
+            self.decode_pending()
+
+    def decode_pending(self) -> None:
+        """Decode the queued runs: one numpy pass per channel over all of them (a run whose
+        payloads are not CDR is kept as bytes, for the topic's decode to report)."""
+        for channel_id, runs in self.pending.items():
+            sink = self.decoded[channel_id]
+            dtype = _record_view_dtype(sink.n_fields)
+            joined = runs[0] if len(runs) == 1 else np.concatenate(runs)  # bytes: no promotion
+            if sink.append(joined.view(dtype)):
+                continue
+            for records in runs:
+                if not sink.append(records.view(dtype)):
+                    self._keep_payloads(channel_id, records)
+        self.pending.clear()
+        self.pending_bytes = 0
+
+    def _keep_payloads(self, channel_id: int, records: np.ndarray) -> None:
+        """Keep the payloads of equal-size message records (their bytes, flat) as a block."""
+        size = 9 + int(records[1:9].view("<u8")[0])
+        block = records.reshape(-1, size)[:, 9 + _MESSAGE_HEAD_BYTES :].copy()  # not the chunk's
         self.payloads.setdefault(channel_id, []).append(block)
 
-    def topic_payloads(self, topic: str) -> tuple[Schema | None, list[np.ndarray]]:
-        """Schema and all payload blocks of a topic, over its channels."""
+    def _sink(self, channel_id: int, payload_size: int) -> _Columns | None:
+        """The columns a channel's messages of this payload size decode into, if any: a
+        channel whose record and fixed-layout schema came before its first message."""
+        sink = self.decoded.get(channel_id)
+        if sink is not None:
+            return sink if sink.payload_size == payload_size else None
+        if channel_id in self.payloads:  # its first messages were kept as bytes: so all are
+            return None
+        channel = self.channels.get(channel_id)
+        schema = self.schemas.get(channel.schema_id) if channel is not None else None
+        if channel is None or schema is None or channel.message_encoding != "cdr":
+            return None
+        layout = _schema_layout(schema)
+        if layout is None or layout.size != payload_size:
+            return None
+        fields = range(len(layout.fields))
+        keep = tuple(k for k in fields if self.wants(channel.topic, layout.fields[k]))
+        stamps = bool(keep) or channel.topic == STATE_TOPIC or channel.topic not in FIXED_TOPICS
+        # the summary's count, bounded by what the file can hold (a damaged count is a hint)
+        capacity = min(
+            self.capacity.get(channel_id, 0),
+            self.file_bytes // (9 + _MESSAGE_HEAD_BYTES + payload_size),
+        )
+        sink = _Columns(len(layout.fields), keep, stamps, capacity)
+        self.decoded[channel_id] = sink
+        return sink
+
+    def wants(self, topic: str, name: str) -> bool:
+        """Whether a field of a topic is decoded (every field of a topic not a flight topic)."""
+        return self.columns is None or topic not in FIXED_TOPICS or name in self.columns
+
+    def topic_ids(self, topic: str) -> list[int]:
+        """The channel ids of a topic; RecordingError naming the topics there are if none."""
         ids = [c.id for c in self.channels.values() if c.topic == topic]
         if not ids:
             available = ", ".join(self.topics()) or "none"
             raise RecordingError(f"{self.path}: no topic {topic!r}; available topics: {available}")
-        schema = self.schemas.get(self.channels[ids[0]].schema_id)
+        return ids
+
+    def topic_payloads(self, topic: str) -> list[np.ndarray]:
+        """All payload blocks kept as bytes of a topic, over its channels."""
         blocks: list[np.ndarray] = []
-        for channel_id in ids:
+        for channel_id in self.topic_ids(topic):
             blocks += self.payloads.get(channel_id, [])
-        return schema, blocks
+        return blocks
+
+
+def _schema_layout(schema: Schema) -> FixedLayout | None:
+    """The fixed layout a ros2msg schema describes, or None."""
+    if schema.encoding != "ros2msg":
+        return None
+    return layout_from_text(schema.name, schema.data.decode("utf-8", "replace"))
 
 
 _RECORD_HEAD = struct.Struct("<BQ")
 _CHANNEL_ID = struct.Struct("<H")
 _MESSAGE_HEAD_BYTES = 22  # channel_id u16, sequence u32, log_time u64, publish_time u64
+_FOOTER_BYTES = 9 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 
 
 def _stream(body: bytes) -> ReadDataStream:
@@ -144,6 +308,34 @@ def _stream(body: bytes) -> ReadDataStream:
 
 
 _ZSTD = zstandard.ZstdDecompressor()
+# a chunk record's fixed fields: start and end time, uncompressed size and CRC, compression length
+_CHUNK_HEAD = struct.Struct("<QQQII")
+
+
+def _chunk(body: bytes) -> Chunk:
+    """The chunk record in ``body``, its fields unpacked here (its data not copied); where they
+    do not fit the body, by mcap's ``Chunk.read`` (~20 us slower a chunk), to fail as it does."""
+    if len(body) >= _CHUNK_HEAD.size:
+        start, end, size, crc, n = _CHUNK_HEAD.unpack_from(body)
+        data_at = _CHUNK_HEAD.size + n + 8
+        if data_at <= len(body):
+            (n_data,) = struct.unpack_from("<Q", body, data_at - 8)
+            if n_data and data_at + n_data <= len(body):
+                try:
+                    compression = str(body[_CHUNK_HEAD.size : data_at - 8], "utf-8")
+                except UnicodeDecodeError:
+                    pass
+                else:
+                    data = memoryview(body)[data_at : data_at + n_data]
+                    return Chunk(
+                        compression=compression,
+                        data=data,  # type: ignore[arg-type]
+                        message_end_time=end,
+                        message_start_time=start,
+                        uncompressed_crc=crc,
+                        uncompressed_size=size,
+                    )
+    return Chunk.read(_stream(body))
 
 
 def _decompress(chunk: Chunk) -> bytes:
@@ -164,45 +356,83 @@ def _decompress(chunk: Chunk) -> bytes:
     return data if isinstance(data, bytes) else bytes(data)
 
 
-_RUN_MIN = 4  # shortest run of identical message-record headers taken in bulk
 # opcodes as plain ints for the per-record loops (an IntEnum member lookup costs ~2 us each)
 _OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL = int(Opcode.MESSAGE), int(Opcode.SCHEMA), int(Opcode.CHANNEL)
+_BATCH_BYTES = 4 * 1024 * 1024  # message records decoded together, over chunks
 
 
-def _message_run(raw: np.ndarray, pos: int) -> tuple[int, int]:
-    """(count, record size) of the run of message records at pos that share opcode, length and
-    channel id (what the writer emits per topic); (0, 0) when there is no such run."""
-    if raw[pos] != _OP_MESSAGE or raw.size - pos < 9 + _MESSAGE_HEAD_BYTES:
-        return 0, 0
-    size = 9 + int(raw[pos + 1 : pos + 9].view("<u8")[0])
-    count = (raw.size - pos) // size
-    if count < _RUN_MIN or size < 9 + _MESSAGE_HEAD_BYTES:
-        return 0, 0
-    heads = raw[pos : pos + count * size].reshape(count, size)[:, :11]
-    differs = np.flatnonzero((heads != heads[0]).any(axis=1))
-    n = int(differs[0]) if differs.size else count
-    return (n, size) if n >= _RUN_MIN else (0, 0)
+@cache
+def _heads_dtype(size: int) -> np.dtype:
+    """The first 11 bytes (opcode, length, channel id) of records ``size`` bytes apart."""
+    return np.dtype({"names": ["head"], "formats": ["V11"], "offsets": [0], "itemsize": size})
+
+
+def _run_length(data: bytes, pos: int, size: int) -> int:
+    """How many whole records of ``size`` bytes from ``pos`` on share the head of the first."""
+    heads = np.frombuffer(data, _heads_dtype(size), (len(data) - pos) // size, pos)["head"]
+    same = heads == heads[0]
+    n = int(np.argmin(same))
+    return n if not same[n] else same.size
+
+
+_Run = tuple[int, int, int, int]  # channel id, offset, record count, record size
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """A chunk made only of message runs: the runs, and the head (opcode, length, channel id)
+    of every record by position, to recognise the next chunk of the same shape at once."""
+
+    runs: tuple[_Run, ...]
+    length: int
+    index: np.ndarray  # the offsets of every head byte
+    heads: bytes
+
+    @classmethod
+    def of(cls, data: bytes, runs: list[_Run]) -> _Shape:
+        starts = np.concatenate([pos + size * np.arange(n) for _, pos, n, size in runs])
+        index = (starts[:, None] + np.arange(11)).ravel()
+        return cls(tuple(runs), len(data), index, np.frombuffer(data, np.uint8)[index].tobytes())
+
+    def matches(self, data: bytes) -> bool:
+        """Whether ``data`` is a chunk of this shape: each record's head where this one has
+        it (then, from the first on, each record's length puts the next where this one is)."""
+        return len(data) == self.length and (
+            np.frombuffer(data, np.uint8)[self.index].tobytes() == self.heads
+        )
+
+
+_SHAPES_KEPT = 8  # chunk shapes remembered (by length)
 
 
 def _scan_chunk(scan: _Scan, data: bytes) -> None:
     """Collect the schema, channel and message records of one decompressed chunk.
 
-    Message payloads of a channel are gathered with one numpy fancy index per chunk when
-    they all have the same size (the fixed-layout topics), else one by one.
+    Consecutive message records with the same head (opcode, length, channel id: what the
+    writer emits per topic) are one run, taken at once; a chunk of the shape of one seen
+    before (the writer's chunks mostly are) is not walked again. The messages are handed
+    over only when the whole chunk parses (a chunk that does not is skipped whole).
     """
-    starts: dict[int, list[np.ndarray]] = {}  # per channel: payload offsets, in file order
-    stops: dict[int, list[np.ndarray]] = {}
-    raw = np.frombuffer(data, dtype=np.uint8)
+    shape = scan.shapes.get(len(data))
+    if shape is not None and shape.matches(data):
+        runs = list(shape.runs)
+    else:
+        runs, only_messages = _walk_chunk(scan, data)
+        if only_messages and runs:
+            if len(scan.shapes) >= _SHAPES_KEPT:
+                scan.shapes.clear()
+            scan.shapes[len(data)] = _Shape.of(data, runs)
+    for channel_id, start, count, size in runs:
+        scan.add_messages(channel_id, data, start, count, size)
+
+
+def _walk_chunk(scan: _Scan, data: bytes) -> tuple[list[_Run], bool]:
+    """The message runs of a chunk, record by record (schemas and channels taken on the
+    way), and whether it holds nothing else; ValueError when its records do not parse."""
+    runs: list[_Run] = []
+    only_messages = True
     pos, end = 0, len(data)
     while pos < end:
-        n_run, size = _message_run(raw, pos)
-        if n_run:  # a run of same-channel, same-size message records, taken at once
-            channel_id = int(raw[pos + 9]) | (int(raw[pos + 10]) << 8)
-            run = pos + 9 + _MESSAGE_HEAD_BYTES + size * np.arange(n_run, dtype=np.int64)
-            starts.setdefault(channel_id, []).append(run)
-            stops.setdefault(channel_id, []).append(run + (size - 9 - _MESSAGE_HEAD_BYTES))
-            pos += size * n_run
-            continue
         if pos + 9 > end:
             raise ValueError("torn record header in chunk")
         opcode, length = _RECORD_HEAD.unpack_from(data, pos)
@@ -213,35 +443,57 @@ def _scan_chunk(scan: _Scan, data: bytes) -> None:
             if length < _MESSAGE_HEAD_BYTES:
                 raise ValueError("message record too short")
             (channel_id,) = _CHANNEL_ID.unpack_from(data, body)
-            starts.setdefault(channel_id, []).append(np.array([body + _MESSAGE_HEAD_BYTES]))
-            stops.setdefault(channel_id, []).append(np.array([stop]))
-        elif opcode == _OP_SCHEMA:
-            schema = Schema.read(_stream(data[body:stop]))
-            scan.schemas[schema.id] = schema
-        elif opcode == _OP_CHANNEL:
-            scan.add_channel(Channel.read(_stream(data[body:stop])))
-        pos = stop
-    for channel_id, pieces in starts.items():
-        a = np.concatenate(pieces).astype(np.int64, copy=False)
-        b = np.concatenate(stops[channel_id]).astype(np.int64, copy=False)
-        sizes = b - a
-        if np.all(sizes == sizes[0]):
-            block = raw[a[:, None] + np.arange(sizes[0], dtype=np.int64)]
-            scan.payloads.setdefault(channel_id, []).append(block)
+            count = _run_length(data, pos, 9 + length)
+            runs.append((channel_id, pos, count, 9 + length))
+            stop = pos + count * (9 + length)
         else:
-            for i, j in zip(a.tolist(), b.tolist(), strict=True):
-                scan.add_payload(channel_id, data[i:j])
+            only_messages = False
+            if opcode == _OP_SCHEMA:
+                schema = Schema.read(_stream(data[body:stop]))
+                scan.schemas[schema.id] = schema
+            elif opcode == _OP_CHANNEL:
+                scan.add_channel(Channel.read(_stream(data[body:stop])))
+        pos = stop
+    return runs, only_messages
 
 
-def _scan(path: str | os.PathLike[str]) -> _Scan:
+def _summary_counts(f: BinaryIO, size: int) -> dict[int, int]:
+    """Messages per channel as the summary's statistics record gives them (a capacity hint);
+    {} when the file has no readable summary (a writer killed before its end)."""
+    try:
+        if size < 2 * len(MCAP_MAGIC) + _FOOTER_BYTES:
+            return {}
+        f.seek(size - len(MCAP_MAGIC) - _FOOTER_BYTES)
+        tail = f.read(_FOOTER_BYTES + len(MCAP_MAGIC))
+        if tail[_FOOTER_BYTES:] != MCAP_MAGIC or tail[0] != Opcode.FOOTER:
+            return {}
+        summary_start, summary_end = struct.unpack_from("<QQ", tail, 9)
+        if not len(MCAP_MAGIC) < summary_start <= summary_end <= size - len(tail):
+            return {}
+        f.seek(summary_start)
+        pos = summary_start
+        while pos + 9 <= summary_end:
+            opcode, length = _RECORD_HEAD.unpack(f.read(9))
+            if opcode == Opcode.STATISTICS:
+                return dict(Statistics.read(_stream(f.read(length))).channel_message_counts)
+            f.seek(length, os.SEEK_CUR)
+            pos += 9 + length
+    except Exception:  # a damaged summary: no hint, the columns grow as they fill
+        pass
+    return {}
+
+
+def _scan(path: str | os.PathLike[str], columns: frozenset[str] | None = None) -> _Scan:
     """Read every intact record of the file front to back; stop at the first broken one.
 
-    The records are framed here and parsed with mcap's record classes; mcap's own stream
-    reader would also parse every message index entry in Python, which we do not need.
+    The records are framed here and parsed with mcap's record classes (a chunk's fixed fields
+    by :func:`_chunk`); mcap's own stream reader would also parse every message index entry in
+    Python, which we do not need.
+    ``columns``: the fields of the flight topics to decode (None: all).
     """
     p = Path(path)
     size = p.stat().st_size
-    scan = _Scan(p)
+    scan = _Scan(p, size, columns)
     header_seen = complete = False
     corrupt = 0
     failure = ""
@@ -250,7 +502,9 @@ def _scan(path: str | os.PathLike[str]) -> _Scan:
             raise RecordingError(f"{p}: empty file, not an MCAP recording")
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise RecordingError(f"{p}: not an MCAP file (no MCAP magic at the start)")
+        scan.capacity = _summary_counts(f, size)
         pos = len(MCAP_MAGIC)
+        f.seek(pos)
         while pos < size:
             head = f.read(9)
             if len(head) < 9:
@@ -270,7 +524,7 @@ def _scan(path: str | os.PathLike[str]) -> _Scan:
                     Header.read(_stream(body))
                     header_seen = True
                 elif opcode == Opcode.CHUNK:
-                    chunk = Chunk.read(_stream(body))
+                    chunk = _chunk(body)
                     try:
                         _scan_chunk(scan, _decompress(chunk))
                     except Exception:  # framing intact, content bad: skip this chunk
@@ -284,7 +538,7 @@ def _scan(path: str | os.PathLike[str]) -> _Scan:
                     if length < _MESSAGE_HEAD_BYTES:
                         raise ValueError("message record too short")
                     (channel_id,) = _CHANNEL_ID.unpack_from(body, 0)
-                    scan.add_payload(channel_id, body[_MESSAGE_HEAD_BYTES:])
+                    scan.add_messages(channel_id, head + body, 0, 1, 9 + length)
                 elif opcode == Opcode.METADATA:
                     metadata = Metadata.read(_stream(body))
                     scan.metadata[metadata.name] = dict(metadata.metadata)
@@ -299,6 +553,7 @@ def _scan(path: str | os.PathLike[str]) -> _Scan:
                 failure = f"bad {Opcode(opcode).name.lower()} record ({exc})"
                 break
             pos += 9 + length
+    scan.decode_pending()
     if not header_seen:
         raise RecordingError(f"{p}: MCAP magic but no readable header record")
     note = ""
@@ -339,9 +594,7 @@ def _layout(scan: _Scan, topic: str, schema: Schema | None) -> FixedLayout:
             f"{scan.path}: topic {topic!r} has message encoding {', '.join(sorted(encodings))}, "
             "expected cdr"
         )
-    layout = None
-    if schema is not None and schema.encoding == "ros2msg":
-        layout = layout_from_text(schema.name, schema.data.decode("utf-8", "replace"))
+    layout = _schema_layout(schema) if schema is not None else None
     if layout is None:
         name = schema.name if schema is not None else "no schema"
         raise RecordingError(
@@ -350,28 +603,57 @@ def _layout(scan: _Scan, topic: str, schema: Schema | None) -> FixedLayout:
     return layout
 
 
-def _decode_topic(scan: _Scan, topic: str) -> tuple[FixedLayout, np.ndarray, np.ndarray]:
-    schema, blocks = scan.topic_payloads(topic)
-    layout = _layout(scan, topic, schema)
+_Columnar = tuple[np.ndarray, dict[str, np.ndarray]]  # stamps (int64 ns), columns by name
+
+
+def _decode_topic(scan: _Scan, topic: str) -> _Columnar:
+    """Stamps (int64 ns, sorted) and the fields ``scan.columns`` asks for of a fixed-layout
+    topic, over its channels (nothing for a flight topic none of whose fields is asked for)."""
+    ids = scan.topic_ids(topic)
+    layout = _layout(scan, topic, scan.schemas.get(scan.channels[ids[0]].schema_id))
+    names = [name for name in layout.fields if scan.wants(topic, name)]
+    if not names and topic != STATE_TOPIC:
+        return np.empty(0, dtype=np.int64), {}
+    sinks = {cid: scan.decoded[cid] for cid in ids if cid in scan.decoded}
+    blocks = {cid: scan.payloads.get(cid, []) for cid in ids}
+    pieces: list[_Columnar] = []
     try:
-        if any(b.shape[1] != layout.size for b in blocks):
+        sizes = [s.payload_size for s in sinks.values()]
+        sizes += [b.shape[1] for channel_blocks in blocks.values() for b in channel_blocks]
+        if any(size != layout.size for size in sizes):
             raise ValueError(f"payloads are not all {layout.size} bytes")
-        joined = np.concatenate(blocks) if blocks else np.empty((0, layout.size), np.uint8)
-        t_ns, values = decode(layout, joined.tobytes())
+        for cid in ids:
+            if cid in sinks:
+                t_ns, values = sinks[cid].result()
+                kept = [layout.fields[k] for k in sinks[cid].keep]
+                pieces.append((t_ns, dict(zip(kept, values, strict=True))))
+            if blocks[cid]:
+                t_ns, rows = decode(layout, np.concatenate(blocks[cid]).tobytes())
+                columns = {n: np.ascontiguousarray(rows[:, k]) for k, n in enumerate(layout.fields)}
+                pieces.append((t_ns, columns))
     except ValueError as exc:
         raise RecordingError(f"{scan.path}: topic {topic!r}: {exc}") from exc
-    if t_ns.size > 1 and np.any(np.diff(t_ns) < 0):
+    t_ns, columns = _joined(pieces, names)
+    if t_ns.size > 1 and np.any(t_ns[1:] < t_ns[:-1]):
         order = np.argsort(t_ns, kind="stable")
-        t_ns, values = t_ns[order], values[order]
-    return layout, t_ns, values
+        t_ns, columns = t_ns[order], {n: c[order] for n, c in columns.items()}
+    return t_ns, columns
 
 
-def _frame(layout: FixedLayout, t_ns: np.ndarray, values: np.ndarray) -> pl.DataFrame:
-    by_column = np.ascontiguousarray(values.T)
-    data: dict[str, np.ndarray] = {_STAMP: t_ns}
-    for k, name in enumerate(layout.fields):
-        data[name] = by_column[k]
-    return pl.DataFrame(data)
+def _joined(pieces: list[_Columnar], names: list[str]) -> _Columnar:
+    """One topic's pieces (per channel) end to end; a single piece as it is (no copy)."""
+    if len(pieces) == 1 and all(n in pieces[0][1] for n in names):
+        return pieces[0][0], {n: pieces[0][1][n] for n in names}
+    t_ns = np.concatenate([t for t, _ in pieces]) if pieces else np.empty(0, dtype=np.int64)
+    columns = {
+        n: np.concatenate([c.get(n, np.full(t.size, np.nan)) for t, c in pieces] or [np.empty(0)])
+        for n in names
+    }
+    return t_ns, columns
+
+
+def _frame(t_ns: np.ndarray, columns: dict[str, np.ndarray]) -> pl.DataFrame:
+    return pl.DataFrame({_STAMP: t_ns, **columns})
 
 
 def _start_ns(scan: _Scan) -> int:
@@ -389,9 +671,8 @@ def _metadata(scan: _Scan) -> dict[str, str]:
 def _events(scan: _Scan, start_ns: int) -> list[Event]:
     if EVENTS_TOPIC not in scan.topics():
         return []
-    _, blocks = scan.topic_payloads(EVENTS_TOPIC)
     events = []
-    for block in blocks:
+    for block in scan.topic_payloads(EVENTS_TOPIC):
         for row in block:
             try:
                 t_ns, kind, detail, values = decode_event(row.tobytes())
@@ -402,30 +683,31 @@ def _events(scan: _Scan, start_ns: int) -> list[Event]:
     return events
 
 
-def read_flight(path: str | os.PathLike[str]) -> Flight:
+def read_flight(path: str | os.PathLike[str], columns: Iterable[str] | None = None) -> Flight:
     """Read a recording into the canonical frame (one row per /hil/state sample).
 
     Other topics are joined on the stamp: exactly when their stamps are the state's, else
     with the latest sample at or before each state stamp (null before their first sample).
     A topic absent from the file is absent from the frame. Columns come in the order of
-    :data:`hil.recording.schema.COLUMNS`, then any fields it does not know.
+    :data:`hil.recording.schema.COLUMNS`, then any fields it does not know. ``columns``: only
+    these columns (and ``t``) are decoded and framed, and only their topics are checked.
     """
-    scan = _scan(path)
+    scan = _scan(path, None if columns is None else frozenset(columns))
     assert scan.salvage is not None
     start_ns = _start_ns(scan)
-    layout, t_state, v_state = _decode_topic(scan, STATE_TOPIC)
+    t_state, state = _decode_topic(scan, STATE_TOPIC)
     if t_state.size == 0:
         hint = "" if scan.salvage.complete else " (the writer was stopped before its first chunk)"
         raise RecordingError(f"{scan.path}: topic {STATE_TOPIC!r} has no messages{hint}")
-    frame = _frame(layout, t_state, v_state)
+    frame = _frame(t_state, state)
     topics = scan.topics()
     for topic in FIXED_TOPICS:
         if topic == STATE_TOPIC or topic not in topics:
             continue
-        layout_o, t_o, v_o = _decode_topic(scan, topic)
+        t_o, values = _decode_topic(scan, topic)
         if t_o.size == 0:
             continue
-        other = _frame(layout_o, t_o, v_o)
+        other = _frame(t_o, values)
         if np.array_equal(t_o, t_state):
             frame = frame.hstack(other.drop(_STAMP))
         else:
@@ -444,6 +726,7 @@ def read_flight(path: str | os.PathLike[str]) -> Flight:
         start_ns=start_ns,
         channel_topics={cid: set(names) for cid, names in scan.channel_topics.items()},
         channel_messages=scan.message_counts(),
+        topics=topics,
     )
 
 
@@ -468,11 +751,11 @@ def read_topic(path: str | os.PathLike[str], topic: str) -> pl.DataFrame:
                 "values": pl.List(pl.Float64),
             },
         )
-    layout, t_ns, values = _decode_topic(scan, topic)
-    frame = _frame(layout, t_ns, values).drop(_STAMP)
+    t_ns, values = _decode_topic(scan, topic)
+    frame = _frame(t_ns, values).drop(_STAMP)
     return frame.insert_column(0, pl.Series("t", (t_ns - start_ns) / NS_PER_S, dtype=pl.Float64))
 
 
 def available_topics(path: str | os.PathLike[str]) -> list[str]:
     """Topics recorded in the file (salvaging a file whose writer was killed)."""
-    return _scan(path).topics()
+    return _scan(path, columns=frozenset()).topics()

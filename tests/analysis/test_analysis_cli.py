@@ -42,6 +42,19 @@ def test_analyze_equals_sim_metrics(sim_log, capsys: pytest.CaptureFixture[str])
         assert entry["metrics"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
 
 
+def test_analyze_reads_only_the_columns_it_uses(sim_log: tuple[Path, dict[str, object]]) -> None:
+    """`hil analyze` decodes only ANALYZE_COLUMNS of a recording, and says exactly what the
+    analysis of the whole frame says."""
+    from analysis import commands
+
+    path, _ = sim_log
+    some = commands.load(path, columns=commands.ANALYZE_COLUMNS)
+    assert set(some.frame.columns) == {"t", *commands.ANALYZE_COLUMNS}
+    whole = commands.load(path)
+    assert len(whole.frame.columns) > len(some.frame.columns)
+    assert commands.analyze([path])["flights"] == [commands.flight_entry(whole)]
+
+
 def test_analyze_px4_sitl_against_trajectory_setpoint(capsys: pytest.CaptureFixture[str]) -> None:
     """A PX4 SITL ULog: position tracking errors against trajectory_setpoint, no swing keys."""
     if not SITL_ULOG.exists():
