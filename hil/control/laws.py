@@ -95,11 +95,14 @@ def adaptive_outer(y, ref, G, S, u):  # pragma: no cover - compiled
     xdd, ydd, zdd = ref[R_ALPHA_DDOT], ref[R_ALPHA_DDOT + 1], ref[R_ALPHA_DDOT + 2]
     ldd = ref[R_ALPHA_DDOT + 3]
     ld_d = ref[R_ALPHA_DOT + 3]
-    e = np.empty(4)
-    ed = np.empty(4)
-    for i in range(4):
-        e[i] = y[Y_Q + i] - ref[R_ALPHA + i]
-        ed[i] = y[Y_QD + i] - ref[R_ALPHA_DOT + i]
+    e = (
+        y[Y_Q] - ref[R_ALPHA], y[Y_Q + 1] - ref[R_ALPHA + 1], y[Y_Q + 2] - ref[R_ALPHA + 2],
+        y[Y_Q + 3] - ref[R_ALPHA + 3],
+    )  # fmt: skip
+    ed = (
+        y[Y_QD] - ref[R_ALPHA_DOT], y[Y_QD + 1] - ref[R_ALPHA_DOT + 1],
+        y[Y_QD + 2] - ref[R_ALPHA_DOT + 2], y[Y_QD + 3] - ref[R_ALPHA_DOT + 3],
+    )  # fmt: skip
     ux_dot = tx * cx * cy - ty * sx * sy  # d/dt (Sx Cy)
     uz_dot = tx * cy * sx + ty * cx * sy  # d/dt (-Cx Cy)
     Xi = (xdd, ydd, zdd + g, 0.0)
@@ -109,13 +112,13 @@ def adaptive_outer(y, ref, G, S, u):  # pragma: no cover - compiled
         zdd - cx * cy * ldd + uz_dot * ld_d + g,
         ldd + sx * cy * xdd + sy * ydd - cx * cy * zdd - g,
     )
-    phi = np.empty(8)
-    phi[0], phi[1] = x_dot, ld * sx * cy + 2.0 * l * ux_dot
-    phi[2], phi[3] = y_dot, ld * sy + 2.0 * l * ty * cy
-    phi[4], phi[5] = z_dot, -ld * cx * cy + 2.0 * l * uz_dot
-    phi[6], phi[7] = ld, sx * cy * x_dot + sy * y_dot - cx * cy * z_dot
-    if S[S_RELEASED] > 0.5:
-        phi[1] = phi[3] = phi[5] = phi[7] = 0.0
+    released = S[S_RELEASED] > 0.5  # then the payload's regressor terms are 0
+    phi = (
+        x_dot, 0.0 if released else ld * sx * cy + 2.0 * l * ux_dot,
+        y_dot, 0.0 if released else ld * sy + 2.0 * l * ty * cy,
+        z_dot, 0.0 if released else -ld * cx * cy + 2.0 * l * uz_dot,
+        ld, 0.0 if released else sx * cy * x_dot + sy * y_dot - cx * cy * z_dot,
+    )  # fmt: skip
     for i in range(4):
         acc = 0.0
         for j in range(4):
@@ -147,82 +150,76 @@ def linear_outer(y, G, S, u):  # pragma: no cover - compiled
         u[i] = acc
 
 
-@njit(cache=True, error_model="numpy")
-def _at_b(A, B):  # pragma: no cover - compiled
-    """A^T B for 3x3 matrices (explicit loops: no BLAS call on the hot path)."""
-    C = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
-    return C
-
-
-@njit(cache=True, error_model="numpy")
-def _mv(A, v):  # pragma: no cover - compiled
-    """A v for a 3x3 matrix."""
-    return np.array(
-        [
-            A[0, 0] * v[0] + A[0, 1] * v[1] + A[0, 2] * v[2],
-            A[1, 0] * v[0] + A[1, 1] * v[1] + A[1, 2] * v[2],
-            A[2, 0] * v[0] + A[2, 1] * v[1] + A[2, 2] * v[2],
-        ]
-    )
+@njit(cache=True, error_model="numpy", inline="always")
+def _cross(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
+    """a x b of 3-vectors, in np.cross's order of operations."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 @njit(cache=True, error_model="numpy")
 def attitude(y, fxi, G, S, out):  # pragma: no cover - compiled
-    """Thrust (18) and torque (19) for the desired force f_xi; writes [f, tau] into out."""
+    """Thrust (18) and torque (19) for the desired force f_xi; writes [f, tau] into out.
+
+    Scalar locals throughout (no arrays made per tick); the 3x3 products A^T B and A v are
+    summed over the shared index in order, as np.cross and the former matrix helpers did."""
     R = rotation_from_unit_quat(y[Y_QUAT], y[Y_QUAT + 1], y[Y_QUAT + 2], y[Y_QUAT + 3])
     n = math.sqrt(fxi[0] ** 2 + fxi[1] ** 2 + fxi[2] ** 2)
-    Rd = np.empty((3, 3))
     if n < 1e-9:
-        r3 = np.array([0.0, 0.0, 1.0])
+        r30, r31, r32 = 0.0, 0.0, 1.0
     else:
-        r3 = np.array([fxi[0] / n, fxi[1] / n, fxi[2] / n])
+        r30, r31, r32 = fxi[0] / n, fxi[1] / n, fxi[2] / n
     psi = G[G_YAW]
-    r1a = np.array([math.cos(psi), math.sin(psi), 0.0])
-    r2 = np.cross(r3, r1a)
-    n2 = math.sqrt(r2[0] ** 2 + r2[1] ** 2 + r2[2] ** 2)
+    r20, r21, r22 = _cross(r30, r31, r32, math.cos(psi), math.sin(psi), 0.0)
+    n2 = math.sqrt(r20**2 + r21**2 + r22**2)
     if n2 < 1e-9:  # r1a parallel to r3: fall back to the world y axis as the reference
-        r2 = np.cross(r3, np.array([0.0, 1.0, 0.0]))
-        n2 = math.sqrt(r2[0] ** 2 + r2[1] ** 2 + r2[2] ** 2)
-    r2 = r2 / n2
-    r1 = np.cross(r2, r3)
-    for i in range(3):
-        Rd[i, 0], Rd[i, 1], Rd[i, 2] = r1[i], r2[i], r3[i]
+        r20, r21, r22 = _cross(r30, r31, r32, 0.0, 1.0, 0.0)
+        n2 = math.sqrt(r20**2 + r21**2 + r22**2)
+    r20, r21, r22 = r20 / n2, r21 / n2, r22 / n2
+    r10, r11, r12 = _cross(r20, r21, r22, r30, r31, r32)
+    # R_d = [r1, r2, r3] as columns: rd[3 i + j] = R_d[i, j]
+    rd = (r10, r20, r30, r11, r21, r31, r12, r22, r32)
     dt = G[G_DT]
-    omd = np.zeros(3)
-    omd_dot = np.zeros(3)
+    omd0 = omd1 = omd2 = 0.0
+    omdd0 = omdd1 = omdd2 = 0.0
     if G[G_RATE_FF] > 0.5 and S[S_HAS_PREV] > 0.5:
-        Rp = np.empty((3, 3))
-        for i in range(3):
-            for j in range(3):
-                Rp[i, j] = S[S_RD_PREV + 3 * i + j]
-        A = _at_b(Rp, Rd)
-        omd[0] = 0.5 * (A[2, 1] - A[1, 2]) / dt
-        omd[1] = 0.5 * (A[0, 2] - A[2, 0]) / dt
-        omd[2] = 0.5 * (A[1, 0] - A[0, 1]) / dt
-        for i in range(3):
-            omd_dot[i] = (omd[i] - S[S_OMD_PREV + i]) / dt
-    for i in range(3):
-        for j in range(3):
-            S[S_RD_PREV + 3 * i + j] = Rd[i, j]
-        S[S_OMD_PREV + i] = omd[i]
+        p = S_RD_PREV
+
+        def a(i, j):  # (R_d,prev^T R_d)[i, j]; Omega_d from its skew part
+            return S[p + i] * rd[j] + S[p + 3 + i] * rd[3 + j] + S[p + 6 + i] * rd[6 + j]
+
+        omd0 = 0.5 * (a(2, 1) - a(1, 2)) / dt
+        omd1 = 0.5 * (a(0, 2) - a(2, 0)) / dt
+        omd2 = 0.5 * (a(1, 0) - a(0, 1)) / dt
+        omdd0 = (omd0 - S[S_OMD_PREV]) / dt
+        omdd1 = (omd1 - S[S_OMD_PREV + 1]) / dt
+        omdd2 = (omd2 - S[S_OMD_PREV + 2]) / dt
+    for k in range(9):
+        S[S_RD_PREV + k] = rd[k]
+    S[S_OMD_PREV], S[S_OMD_PREV + 1], S[S_OMD_PREV + 2] = omd0, omd1, omd2
     S[S_HAS_PREV] = 1.0
-    RdtR = _at_b(Rd, R)
-    RtRd = _at_b(R, Rd)
-    E = RdtR - RtRd
-    eR = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
-    w = _mv(RtRd, omd)
-    wd = _mv(RtRd, omd_dot)
-    Om = np.array([y[Y_OMEGA], y[Y_OMEGA + 1], y[Y_OMEGA + 2]])
-    eOm = Om - w
-    Jw = np.array([G[G_J] * w[0], G[G_J + 1] * w[1], G[G_J + 2] * w[2]])
-    gyro = np.cross(w, Jw)
+
+    def rd_t_r(i, j):  # (R_d^T R)[i, j]
+        return rd[i] * R[0, j] + rd[3 + i] * R[1, j] + rd[6 + i] * R[2, j]
+
+    def r_t_rd(i, j):  # (R^T R_d)[i, j]
+        return R[0, i] * rd[j] + R[1, i] * rd[3 + j] + R[2, i] * rd[6 + j]
+
+    eR0 = 0.5 * (rd_t_r(2, 1) - r_t_rd(2, 1))
+    eR1 = 0.5 * (rd_t_r(0, 2) - r_t_rd(0, 2))
+    eR2 = 0.5 * (rd_t_r(1, 0) - r_t_rd(1, 0))
+    w0 = r_t_rd(0, 0) * omd0 + r_t_rd(0, 1) * omd1 + r_t_rd(0, 2) * omd2
+    w1 = r_t_rd(1, 0) * omd0 + r_t_rd(1, 1) * omd1 + r_t_rd(1, 2) * omd2
+    w2 = r_t_rd(2, 0) * omd0 + r_t_rd(2, 1) * omd1 + r_t_rd(2, 2) * omd2
+    wd0 = r_t_rd(0, 0) * omdd0 + r_t_rd(0, 1) * omdd1 + r_t_rd(0, 2) * omdd2
+    wd1 = r_t_rd(1, 0) * omdd0 + r_t_rd(1, 1) * omdd1 + r_t_rd(1, 2) * omdd2
+    wd2 = r_t_rd(2, 0) * omdd0 + r_t_rd(2, 1) * omdd1 + r_t_rd(2, 2) * omdd2
+    eR, w, wd = (eR0, eR1, eR2), (w0, w1, w2), (wd0, wd1, wd2)
+    gyro = _cross(w0, w1, w2, G[G_J] * w0, G[G_J + 1] * w1, G[G_J + 2] * w2)
     kR, kO = G[G_KR], G[G_KOMEGA]
     for i in range(3):
+        om = y[Y_OMEGA + i]
         out[O_TAU + i] = (
-            -kR * eR[i] - kO * eOm[i] + G[G_DOMEGA_HAT + i] * Om[i] + G[G_J + i] * wd[i] + gyro[i]
+            -kR * eR[i] - kO * (om - w[i]) + G[G_DOMEGA_HAT + i] * om + G[G_J + i] * wd[i] + gyro[i]
         )
     f = fxi[0] * R[0, 2] + fxi[1] * R[1, 2] + fxi[2] * R[2, 2]
     if f < 0.0:
