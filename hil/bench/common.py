@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import signal
-import threading
 import time
 from typing import Any
 
 import numpy as np
 
 from hil.bench.realtime import enter_realtime, freeze_heap, threads_started_above
-from hil.bench.supervision import NODE_STOP_SIGNALS, PARENT_DEATH_SIGNAL
+from hil.bench.supervision import NODE_STOP_SIGNALS, PARENT_DEATH_SIGNAL, SignalFlag
 from hil.bus import Bus, BusConfig, ClockSource, Received, keys, msgs
 from hil.bus.codec import message_class
 from hil.bus.config import is_loopback
@@ -41,7 +40,7 @@ class Stop:
         return self.signal == PARENT_DEATH_SIGNAL.name
 
     def __init__(self) -> None:
-        self.event = threading.Event()
+        self.event = SignalFlag()  # set by the handler: a threading.Event could deadlock there
         self.signal: str | None = None  # the name of the first signal received
         for sig in NODE_STOP_SIGNALS:
             signal.signal(sig, self._handler)
@@ -86,8 +85,11 @@ class FlightStarted:
 
 
 def log(role: str, text: str) -> None:
-    """One line on the process's output (the runner keeps it in the run directory)."""
-    print(f"{time.strftime('%H:%M:%S')} {role}: {text}", flush=True)
+    """One line on the process's output (the runner keeps it in the run directory), stamped
+    to the millisecond: the order of a shutdown across processes is read from these."""
+    now = time.time()
+    stamp = f"{time.strftime('%H:%M:%S', time.localtime(now))}.{int(now % 1 * 1000):03d}"
+    print(f"{stamp} {role}: {text}", flush=True)
 
 
 def loaded(role: str) -> None:

@@ -8,6 +8,9 @@ is gone.
   runner dies, even by SIGKILL (Linux ``PR_SET_PDEATHSIG``); the child handles it as a stop
   signal and takes its device to the safe state. A runner that died before the child set this
   up is caught by comparing the parent's pid with ``HIL_PARENT_PID``.
+* :class:`SignalFlag`: what a signal handler sets and a loop waits on. Not a
+  ``threading.Event``: its ``set()`` takes the lock its ``wait()`` holds, and a handler that runs
+  in the main thread while that thread is inside ``wait()`` blocks on it for ever.
 * :func:`check_listen_free`, :func:`check_connect_reachable`: a busy ``--listen`` port or an
   unreachable ``--connect`` is found before anything starts.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import select
 import signal
 import socket
 import threading
@@ -36,6 +40,39 @@ CONNECT_CHECK_TIMEOUT_S = 2.0
 # After the runner's death the emulator serves the devices, and the router the bus, this much
 # longer (s), so that the drivers, signalled at the same instant, reach their safe states.
 ORPHAN_GRACE_S = 1.0
+
+
+class SignalFlag:
+    """A flag that a signal handler may set: ``set()`` takes no lock, it writes one byte to a
+    pipe that ``wait()`` selects on (the self-pipe pattern), so a handler that runs while the
+    main thread is inside ``wait()`` cannot block on it. Once set it stays set.
+
+    The API is ``threading.Event``'s without ``clear()``; any thread may wait.
+    """
+
+    def __init__(self) -> None:
+        self._read_fd, self._write_fd = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+        with contextlib.suppress(BlockingIOError):  # the pipe already holds a byte: enough
+            os.write(self._write_fd, b"\0")
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until set or ``timeout_s`` has passed; True if set. A signal that interrupts
+        the wait runs its handler and the wait goes on (PEP 475), seeing the byte if it set
+        the flag."""
+        if not self._set:
+            select.select([self._read_fd], [], [], timeout_s)
+        return self._set
+
+    def close(self) -> None:
+        os.close(self._read_fd)
+        os.close(self._write_fd)
 
 
 class Interrupted(BaseException):

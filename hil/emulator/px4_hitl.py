@@ -57,6 +57,7 @@ from drivers.px4.spec import (
     SENSOR_FIELDS_ALL,
     SITL_HOME,
 )
+from hil.bench.supervision import SignalFlag
 from hil.emulator.px4.config import Px4StandinConfig
 from hil.emulator.px4.coupling import ImuModel, MotorLag, QuadXGeometry, QuadXMixer
 from hil.emulator.px4.mavlink import StreamLink
@@ -451,7 +452,7 @@ class HitlAutopilot:
             MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode, s.system_status
         )
 
-    def run(self, stop: threading.Event) -> None:
+    def run(self, stop: threading.Event | SignalFlag) -> None:
         """Serve both links until ``stop`` is set or the simulator goes away."""
         self._connect()
         next_beat = time.monotonic() + 1.0
@@ -513,7 +514,7 @@ def main(argv: list[str] | None = None) -> int:
     if kind != "tcp" or not host or not port.isdigit():
         print(f"px4_hitl: --sim {args.sim!r}: expected tcp:HOST:PORT", file=sys.stderr)
         return 2
-    stop = threading.Event()
+    stop = SignalFlag()  # set in a signal handler: no threading.Event
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         autopilot = HitlAutopilot(

@@ -15,10 +15,9 @@ import argparse
 import dataclasses
 import json
 import signal
-import threading
 from pathlib import Path
 
-from hil.bench.supervision import die_with_parent
+from hil.bench.supervision import SignalFlag, die_with_parent
 from hil.emulator.dynamixel import EmulatedMX64, EmulatorThread, WinchParams
 
 
@@ -31,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         "--tension", type=float, default=0.0, help="cable tension on the spool, N (default 0)"
     )
     args = parser.parse_args(argv)
-    stop = threading.Event()
+    stop = SignalFlag()  # set in a signal handler: no threading.Event
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     die_with_parent(signal.SIGTERM)
