@@ -95,7 +95,7 @@ def test_stop_signal_ends_the_run_in_order(
     assert "stop" in [e.kind for e in flight.events]
 
 
-@pytest.mark.wall_clock  # each orphan's way out (Zenoh close with the router gone) is timed
+@pytest.mark.wall_clock  # each orphan's way out is timed against the wall clock
 def test_sigkill_of_the_runner_stops_every_child(tmp_path: Path) -> None:
     out = tmp_path / "orphaned.mcap"
     cli = _start_bench("exp2_landing", out)
