@@ -51,12 +51,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import math
 import os
 import queue
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any, ClassVar
 
 from drivers.base import CycleStatus, Driver, DriverError, DriverState
@@ -707,10 +709,48 @@ ADAPTERS: dict[str, type[DeviceAdapter]] = {
 }
 
 
+# A driver's device address that the emulator announces in its ready file:
+# role -> (the node's argument, the ready file's key).
+EMULATED_ENDPOINTS = {
+    "px4": ("url", "px4_url"),
+    "winch": ("port", "winch_port"),
+    "mocap": ("qtm_port", "qtm_port"),
+}
+ENDPOINTS_WAIT_S = 60.0  # the runner's own limit for the emulator's start
+
+
+def await_endpoints(args: argparse.Namespace, stop: Stop) -> bool:
+    """Wait for the emulator's ready file (``--endpoints-file``) and take this role's device
+    address from it where the arguments give none. The node is started beside the emulator,
+    so that its imports and its bus session overlap the emulator's start; the file is written
+    once the emulator answers. False if a stop came first (nothing was configured)."""
+    path = Path(args.endpoints_file)
+    deadline = time.monotonic() + ENDPOINTS_WAIT_S
+    while not path.exists():
+        if stop.wait(0.01):
+            return False
+        if time.monotonic() > deadline:
+            raise DriverError(f"{path}: no endpoints from the emulator in {ENDPOINTS_WAIT_S:g} s")
+    endpoints = json.loads(path.read_text())
+    if args.role in EMULATED_ENDPOINTS:
+        name, key = EMULATED_ENDPOINTS[args.role]
+        if getattr(args, name) is None:
+            value = endpoints.get(key)
+            if not value:
+                raise DriverError(f"{path}: the emulator announced no {key!r}")
+            setattr(args, name, int(value) if name == "qtm_port" else value)
+    return True
+
+
 def run_driver(args: argparse.Namespace, stop: Stop) -> int:
-    """The node of ``args.role``: its adapter from the arguments, then the common loop."""
+    """The node of ``args.role``: its device's address (from the emulator's ready file when
+    the device is emulated), its adapter from the arguments, then the common loop."""
     bus = open_bus(args, args.role)
     try:
+        if args.endpoints_file is not None and not await_endpoints(args, stop):
+            log(args.role, f"{stop.signal}: stopped before the emulator was ready")
+            bus.close()
+            return 0
         adapter = ADAPTERS[args.role].from_args(args, bus)
     except BaseException:
         bus.close()

@@ -35,7 +35,6 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
@@ -56,7 +55,12 @@ from hil.bench.common import (
 )
 from hil.bench.driver_node import run_driver
 from hil.bench.realtime import set_realtime_priority
-from hil.bench.supervision import NODE_STOP_SIGNALS, ORPHAN_GRACE_S, die_with_parent
+from hil.bench.supervision import (
+    NODE_STOP_SIGNALS,
+    ORPHAN_GRACE_S,
+    die_with_parent,
+    write_ready_file,
+)
 from hil.bus import BusError, HeartbeatPublisher
 
 __all__ = [  # the shared names, also importable from here
@@ -123,7 +127,7 @@ def run_emulator(args: argparse.Namespace, stop: Stop) -> int:
         # the compiled plant loaded before the endpoints are announced: the drivers' first
         # packets (the winch driver's ping) are answered from the first preflight step on
         emu.warm_up()
-        Path(args.ready_file).write_text(json.dumps(emu.endpoints()))
+        write_ready_file(args.ready_file, emu.endpoints())
         emu.preflight(timeout_s=float(os.environ.get("HIL_BENCH_PREFLIGHT_S", "60")))
         loaded("emulator")
         if os.environ.get("HIL_PROFILE"):
@@ -215,7 +219,7 @@ def run_router(args: argparse.Namespace, stop: Stop) -> int:
         # a networked bench"); the runner turns the counts into events of the recording
         monitor = DenialMonitor(args.denials).start(trace=args.acl_log)
     with Router(listen=[args.listen], security=security) as router:
-        Path(args.ready_file).write_text(json.dumps({"endpoint": router.endpoint}))
+        write_ready_file(args.ready_file, {"endpoint": router.endpoint})
         next_watch = 0.0
         while not stop:
             stop.wait(0.1)
@@ -282,6 +286,12 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--faults", default=None, help="emulator faults as JSON")
     p.add_argument("--mocap", default=None, help="emulator mocap options as JSON")
+    p.add_argument(
+        "--endpoints-file",
+        default=None,
+        help="driver: the emulator's ready file; wait for it and take the device's address "
+        "from it where none is given (--url, --port, --qtm-port)",
+    )
     p.add_argument("--url", default=None, help="px4: MAVLink URL")
     p.add_argument("--px4-baud", type=int, default=921600, help="px4: baud of a serial link")
     p.add_argument(

@@ -420,18 +420,17 @@ def _fly(
     if profile.winch_backend == "hardware":
         emu_args += ["--real-winch"]
     emu_args += ["--relay-wiring", profile.relay_wiring]
-    say("starting the emulator")
+    say("starting the emulator, the drivers and the controller")
     procs["emulator"] = Process("emulator", emu_args, run_dir)
-    endpoints = _wait_ready(ready_file, procs["emulator"], 60.0)
-    px4_url = profile.px4_url if profile.px4_backend == "hardware" else endpoints["px4_url"]
-    winch_port = (
-        profile.winch_port if profile.winch_backend == "hardware" else endpoints["winch_port"]
-    )
+    # The drivers start beside the emulator (their imports and bus sessions overlap its start)
+    # and wait for its ready file, where an emulated device's address comes from.
+    from_emulator = ["--endpoints-file", str(ready_file)]
+    px4_url = ["--url", profile.px4_url] if profile.px4_backend == "hardware" else []
+    winch_port = ["--port", profile.winch_port] if profile.winch_backend == "hardware" else []
     driver_args = {
-        "px4": ["--url", px4_url, "--px4-baud", str(profile.px4_baud)],
+        "px4": [*px4_url, "--px4-baud", str(profile.px4_baud)],
         "winch": [
-            "--port",
-            winch_port,
+            *winch_port,
             "--baud",
             str(profile.winch_baud),
             "--dxl-id",
@@ -441,15 +440,16 @@ def _fly(
         ],
         "relay": ["--pin", str(profile.relay_pin), "--pin-factory", profile.relay_pin_factory],
         "platform": [],
-        "mocap": ["--qtm-port", endpoints.get("qtm_port", "")],
+        "mocap": [],
     }
-    say(f"starting the drivers ({', '.join(drivers)}) and the controller")
     for role in drivers:
         if role == "relay" and profile.relay_remote:
-            say("the relay driver is remote: waiting for it to join the router")
             continue
-        procs[role] = Process(role, [*common, *driver_args[role]], run_dir)
+        procs[role] = Process(role, [*common, *from_emulator, *driver_args[role]], run_dir)
     procs["controller"] = Process("controller", [*common, "--controller", controller], run_dir)
+    _wait_ready(ready_file, procs["emulator"], 60.0)
+    if "relay" in drivers and profile.relay_remote:
+        say("the relay driver is remote: waiting for it to join the router")
     started = time.monotonic()
     killed = False
     summary: dict[str, Any] = {}
@@ -642,11 +642,11 @@ def _client_endpoint(endpoint: str) -> str:
 def _wait_ready(path: Path, proc: Process, timeout_s: float) -> dict[str, str]:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if path.exists() and path.stat().st_size:
+        if path.exists():  # written whole (supervision.write_ready_file)
             return dict(json.loads(path.read_text()))
         if not proc.alive:
             raise BenchError(
                 f"{proc.role} exited with {proc.popen.returncode}: {proc.output_tail()}"
             )
-        time.sleep(0.05)
+        time.sleep(0.01)
     raise BenchError(f"{proc.role} not ready within {timeout_s:.0f} s: {proc.output_tail()}")

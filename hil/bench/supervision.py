@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import select
 import signal
@@ -148,6 +149,16 @@ def parent_gone() -> bool:
     """True if the runner named by ``HIL_PARENT_PID`` is no longer this process's parent."""
     expected = os.environ.get(PARENT_PID_ENV)
     return expected is not None and expected.isdigit() and os.getppid() != int(expected)
+
+
+def write_ready_file(path: str | os.PathLike[str], content: dict[str, str]) -> None:
+    """Announce a node's endpoints: the JSON written whole under a temporary name, then renamed
+    into place, so that whoever waits for ``path`` never reads half of it."""
+    final = os.fspath(path)
+    partial = f"{final}.partial"
+    with open(partial, "w") as f:
+        json.dump(content, f)
+    os.replace(partial, final)
 
 
 def _host_port(endpoint: str) -> tuple[str, int]:
