@@ -125,7 +125,7 @@ TD_DX, TD_DY, TD_VREL = 0, 1, 2  # offset from the platform centre, relative vel
 TD_SIZE = 5
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _outer_accel_kernel(x, F0, F1, F2, f_l, p, env, out):  # pragma: no cover - compiled
     """q_ddot of (7) for the attached payload at q = x[0:6], qdot = x[6:12] (the state's
     layout); also returns the cable tension."""
