@@ -136,6 +136,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_warm_up(args: argparse.Namespace) -> int:
+    from hil.sim.warm import warm_up
+
+    print("hil warm-up: compiling the kernels into the cache (once after installing)", flush=True)
+    warm_up(lambda what, took: print(f"  {what}: {took:.1f} s", flush=True))
+    return EXIT_OK
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from hil.scenario import bundled_scenarios, load_scenario
 
@@ -361,6 +369,13 @@ def build_parser(completion: bool = False) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "warm-up",
+        help="compile the simulator's and the emulator's kernels now (once after installing; "
+        "else the first flight compiles them)",
+    )
+    p.set_defaults(func=cmd_warm_up)
 
     p = sub.add_parser("scenarios", help="list the bundled scenarios")
     p.set_defaults(func=cmd_scenarios)

@@ -99,3 +99,23 @@ def test_version_is_printed_on_stdout(capsys: pytest.CaptureFixture[str]) -> Non
     assert stop.value.code == 0
     out = capsys.readouterr()
     assert out.out == f"hil {version('cablebench')}\n" and out.err == ""
+
+
+def test_warm_up_compiles_each_kernel_then_loads_it(tmp_path: Path) -> None:
+    """`hil warm-up` names each kernel it compiled; a flight after it loads them from the cache
+    (no compilation in the flight: numba's dispatcher has its signature already)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "hil.cli", "warm-up"], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert [line.split(":")[0].strip() for line in lines[1:]] == [
+        "the plant step (the bench's emulator)",
+        "the flight loop (hil sim)",
+        "the batch of flights (campaigns)",
+    ]
+    from hil.sim import kernel
+    from hil.sim.warm import warm_up
+
+    warm_up()
+    assert kernel.fly.signatures, "the flight loop was not compiled or loaded"
