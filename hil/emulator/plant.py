@@ -30,8 +30,10 @@ flight starts when every process in ``ready`` beats with state ``active``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
 import select
 import time
 from collections import deque
@@ -362,9 +364,12 @@ class PlantEmulator:
         if isinstance(self.servo, MeasuredWinch):
             bus.subscribe(keys.STATE_WINCH, self._on_winch_state)
         bus.subscribe(keys.CMD_PLATFORM_VEL)
+        # An answer's arrival (on a Zenoh thread) writes a byte here, which wakes the lockstep
+        # loop's select(): it sleeps until an answer or a device packet comes, without polling.
+        self._answer_r, self._answer_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         if lockstep:  # the drivers' answers to each frame
             for key in (keys.STATE_PX4, keys.STATE_WINCH, keys.STATE_PLATFORM):
-                bus.subscribe(key)
+                bus.subscribe(key, self._on_answer)
         self._heartbeats = bus.subscribe(keys.HEARTBEAT_ALL)  # closed after the preflight
         bus.subscribe(keys.EVENTS, self._on_event)
         self.aborted = False
@@ -385,6 +390,9 @@ class PlantEmulator:
         return {**px4, **qtm, "winch_port": self.servo.port_path}
 
     def close(self) -> None:
+        for fd in (self._answer_r, self._answer_w):
+            with contextlib.suppress(OSError):  # closed already
+                os.close(fd)
         self.px4.close()
         self.servo.close()
         if self.qtm is not None:
@@ -431,14 +439,24 @@ class PlantEmulator:
         if sent is not None:
             self.timing.latencies_s.append((time.monotonic_ns() - sent) / NS_PER_S)
 
-    def poll_devices(self, timeout_s: float = 0.0) -> None:
-        """Handle what the drivers sent (MAVLink and Protocol 2.0), waiting up to timeout_s."""
+    def _on_answer(self, _received: object) -> None:
+        with contextlib.suppress(BlockingIOError):  # a byte is already waiting: enough
+            os.write(self._answer_w, b"\0")
+
+    def poll_devices(self, timeout_s: float = 0.0, until_answer: bool = False) -> None:
+        """Handle what the drivers sent (MAVLink and Protocol 2.0), waiting up to timeout_s
+        (``until_answer``: or until a driver's answer arrives on the bus)."""
         px4_fd, servo_fd = self.px4.fileno(), self.servo.fileno()
         fds = [px4_fd] if servo_fd is None else [px4_fd, servo_fd]
+        if until_answer:
+            fds.append(self._answer_r)
         try:
             ready = select.select(fds, [], [], max(0.0, timeout_s))[0]
         except (OSError, ValueError):
             ready = list(fds)
+        if self._answer_r in ready:
+            with contextlib.suppress(BlockingIOError):
+                os.read(self._answer_r, 4096)  # drained before the answers are looked at
         if px4_fd in ready:
             self.px4.poll()
         deadline = self.servo.next_deadline()
@@ -615,7 +633,13 @@ class PlantEmulator:
         }
         pending = [a for a in acks if a in keys_of]
         while pending:
-            self.poll_devices(0.0005)
+            # sleep until an answer, a device packet, the servo's next due reply or the deadline
+            now = time.monotonic()
+            wake = deadline
+            servo_due = self.servo.next_deadline()
+            if servo_due is not None:
+                wake = min(wake, servo_due)
+            self.poll_devices(wake - now, until_answer=True)
             pending = [a for a in pending if not self._answered(keys_of[a], t_ns, since_ns)]
             if pending and time.monotonic() > deadline:
                 for a in pending:
