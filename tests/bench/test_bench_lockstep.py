@@ -144,6 +144,7 @@ def test_every_bus_key_is_recorded_and_decodes_with_third_party_readers(
 
     counts: dict[str, int] = {}
     decoded: dict[str, Any] = {}
+    stamps: dict[str, list[int]] = {"/bus/hil/cmd/winch": [], "/bus/hil/state/winch": []}
     stores: dict[str, Any] = {}
     with open(bench_flight["log"], "rb") as f:
         reader = make_reader(f)
@@ -154,8 +155,12 @@ def test_every_bus_key_is_recorded_and_decodes_with_third_party_readers(
             if store is None:
                 store = stores[schema.name] = get_typestore(Stores.EMPTY)
                 store.register(get_types_from_msg(schema.data.decode(), schema.name))
-            decoded[channel.topic] = store.deserialize_cdr(message.data, schema.name)
+            decoded[channel.topic] = msg = store.deserialize_cdr(message.data, schema.name)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic in stamps:
+                stamps[channel.topic].append(
+                    msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                )
     for key in (
         "state/px4",
         "state/winch",
@@ -168,9 +173,14 @@ def test_every_bus_key_is_recorded_and_decodes_with_third_party_readers(
         "cmd/release",
     ):
         assert counts.get(f"/bus/hil/{key}", 0) > 0, (key, sorted(counts))
-    # 15 s of 100 Hz commands, one winch answer per command
-    assert counts["/bus/hil/cmd/winch"] == pytest.approx(1500, abs=10)
-    assert counts["/bus/hil/state/winch"] == pytest.approx(counts["/bus/hil/cmd/winch"], abs=5)
+    # 15 s of 100 Hz commands, one winch answer per command, stamped with the command's stamp;
+    # the other answers recorded are to preflight commands (stamped before the flight's first
+    # command), sent before the recording of raw samples began at flight_start
+    commands, answers = stamps["/bus/hil/cmd/winch"], stamps["/bus/hil/state/winch"]
+    assert len(commands) == pytest.approx(1500, abs=10)
+    answered = [t for t in answers if t in set(commands)]
+    assert len(answered) == pytest.approx(len(commands), abs=2)
+    assert all(t < min(commands) for t in answers if t not in set(commands))
     assert decoded["/bus/hil/state/relay"].energized is False  # released by the end
     assert bench_flight["recorder"]["bus_samples"] == sum(counts.values())
 

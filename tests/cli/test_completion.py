@@ -24,8 +24,8 @@ def test_bash_script_names_every_subcommand(capsys: pytest.CaptureFixture[str]) 
     assert {"sim", "analyze", "bench", "campaign", "completion"} <= set(commands)
     listed = next(line for line in script.splitlines() if line.startswith("_shtab_hil_subparsers="))
     assert sorted(listed.split("=(", 1)[1].rstrip(")").split()) == commands
-    for command in commands:  # each with its own options
-        assert f"_shtab_hil_{command}_option_strings=" in script
+    for command in commands:  # each with its own options (shtab writes "warm-up" as warm_up)
+        assert f"_shtab_hil_{command.replace('-', '_')}_option_strings=" in script
     assert "_shtab_hil_sim___controller_choices=(adaptive pd lqr)" in script
     assert "_shtab_hil_analyze_pos_0_COMPGEN=_shtab_compgen_files" in script  # LOG: file names
 
