@@ -244,7 +244,7 @@ def test_the_attacked_flight_is_the_unattacked_one(
     for key, value in reference_m.items():
         # The cable's length error follows the winch, whose answers over its serial link are
         # the least synchronous to the lockstep clock: e_l max 11.70 against 12.03 mm (2.7 %)
-        # in one CI run. A forged winch command would move it by centimetres.
+        # in one CI run between two flights with no command of the attacker's getting through.
         rel = 0.05 if key.startswith("e_l") else 0.02
         assert attacked_m[key] == pytest.approx(value, rel=rel, abs=1e-4), key
     assert result["recorder"]["dropped"] == 0
