@@ -284,11 +284,13 @@ class PlantEmulator:
                     "emulator: px4_link_cut_at cuts the stand-in's offboard link; with a real "
                     "PX4 that link does not pass through the emulator"
                 )
-            self.px4 = Px4SimLink(SimLinkConfig(url=px4_sim_link), scenario.plant, scenario.px4)
+            self.px4 = Px4SimLink(
+                SimLinkConfig(url=px4_sim_link), scenario.plant, scenario.px4, scenario.rotors
+            )
             self.px4.on_event = self.event
         else:
             config = Px4StandinConfig(heartbeat_hz=2.0)
-            self.px4 = Px4Standin(config, scenario.plant, scenario.px4)
+            self.px4 = Px4Standin(config, scenario.plant, scenario.px4, scenario.rotors)
             self.px4.on_setpoint = self._on_setpoint
         # The winch: the emulated MX-64 on a pseudo-terminal, or a real servo whose measured
         # torque drives the emulated spool (its driver's state on the bus)

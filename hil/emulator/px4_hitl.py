@@ -10,8 +10,9 @@ emulated plant through PX4's ``simulator_mavlink`` interface (facts and sources 
   ``gps_hz`` (world ENU -> WGS84 about ``origin``) and HIL_STATE_QUATERNION at the interval
   PX4 asks for with SET_MESSAGE_INTERVAL (ground truth). It consumes HIL_ACTUATOR_CONTROLS:
   ``controls[0..3]`` are PX4's quad-X motors 1-4 in 0..1 (all zero and ``mode`` without bit 128
-  while disarmed), taken as rotor thrust ``controls * thrust_max`` (THR_MDL_FAC = 0), through
-  the first-order motor lag of the stand-in's geometry and the quad-X mixer to the collective
+  while disarmed), taken as rotor thrust ``controls * thrust_max`` (THR_MDL_FAC = 0), or with
+  the scenario's rotor model by the motors' thrust curve (:mod:`hil.model.rotors`), through
+  the first-order motor lag and the quad-X mixer to the collective
   thrust and body torque on the plant. Outputs not heard for ``actuator_timeout_s`` stop the
   motors (an autopilot that died). Malformed input (garbage, bad CRC, unknown ids, non-finite or
   out-of-range controls) is counted in :class:`SimLinkCounters` and never acted upon.
@@ -38,7 +39,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -59,7 +60,7 @@ from drivers.px4.spec import (
 )
 from hil.bench.supervision import SignalFlag
 from hil.emulator.px4.config import Px4StandinConfig
-from hil.emulator.px4.coupling import ImuModel, MotorLag, QuadXGeometry, QuadXMixer
+from hil.emulator.px4.coupling import ImuModel, MotorLag, QuadXMixer, vehicle_thrust_max
 from hil.emulator.px4.mavlink import StreamLink
 from hil.emulator.px4.standin import Px4Standin
 from hil.frames import (
@@ -73,6 +74,7 @@ from hil.frames import (
     world_from_ned,
 )
 from hil.model.params import PlantParams, Px4Params
+from hil.model.rotors import RotorParams, real_thrusts
 from hil.model.state import IOMEGA, IQDOT, IQW, OMEGA_BODY, P_QUAD, QUAT_WXYZ, initial_state
 
 SIM_SYSID, SIM_COMPID = 1, 51  # the simulator's own MAVLink identity (a choice)
@@ -102,7 +104,6 @@ class SimLinkConfig:
     gps_hz: float = 10.0  # HIL_GPS; 0 disables
     origin: tuple[float, float, float] = SITL_HOME  # world origin (lat, lon, alt)
     actuator_timeout_s: float = 0.5  # no HIL_ACTUATOR_CONTROLS this long: motors stop
-    geometry: QuadXGeometry = field(default_factory=QuadXGeometry)
 
     def __post_init__(self) -> None:
         parse_sim_url(self.url)
@@ -146,16 +147,17 @@ class Px4SimLink:
         config: SimLinkConfig | None = None,
         params: PlantParams | None = None,
         px4: Px4Params | None = None,
+        rotors: RotorParams | None = None,
     ) -> None:
         self.config = config or SimLinkConfig()
         self.params = params or PlantParams()
         self.faults = SimLinkFaults()
         self.counters = SimLinkCounters()
-        # the motors' maximum thrust from the scenario's throttle mapping, as the stand-in's
+        # the motors as the stand-in's: the scenario's rotors and throttle mapping
         mapping = Px4Mapping.from_params(self.params, px4)
-        geometry = self.config.geometry
-        self.mixer = QuadXMixer(geometry, geometry.motor_thrust_max(mapping))
-        self.motors = MotorLag(geometry.motor_tau_s)
+        self.rotors = rotors or RotorParams()
+        self.mixer = QuadXMixer(self.rotors, vehicle_thrust_max(mapping, self.rotors))
+        self.motors = MotorLag(self.rotors.motor_tau_s)
         self.imu = ImuModel(self.params.g)
         self.controls = np.zeros(4)  # the last accepted motor outputs, 0..1
         self.armed = False  # as the last HIL_ACTUATOR_CONTROLS said
@@ -241,7 +243,13 @@ class Px4SimLink:
                 "sim_link_timeout",
                 f"no actuator outputs from PX4 for {t - self._controls_t:.2f} s: motors stop",
             )
-        command = self.controls * self.mixer.thrust_max if self.armed else np.zeros(4)
+        command = np.zeros(4)
+        if self.armed and self.rotors.enabled:  # the real motors' curve of PX4's outputs
+            # PX4's outputs are motor outputs already: its own thrust model is applied
+            real_thrusts(self.controls * self.mixer.thrust_max, self.mixer.thrust_max,
+                         self.rotors.thrust_curve, 0.0, command)  # fmt: skip
+        elif self.armed:
+            command = self.controls * self.mixer.thrust_max
         f, tau_frd = self.mixer.wrench(self.motors.update(dt, command))
         return f, np.asarray(flu_from_frd(tau_frd))
 
@@ -405,9 +413,10 @@ class HitlAutopilot:
         origin: tuple[float, float, float] = SITL_HOME,
         connect_timeout_s: float = 30.0,
         px4: Px4Params | None = None,
+        rotors: RotorParams | None = None,
     ) -> None:
         config = replace(config or Px4StandinConfig(), hil_enabled=True)
-        self.standin = Px4Standin(config, params, px4)
+        self.standin = Px4Standin(config, params, px4, rotors)
         self.sim_address = (sim_host, sim_port)
         self.origin = origin
         self.connect_timeout_s = connect_timeout_s

@@ -19,6 +19,7 @@ from hil.control.config import AttitudeGains, ControllerConfig, OutputLimits
 from hil.errors import UserError
 from hil.model.disturbances import Gust, Impulse
 from hil.model.params import ParamError, PlantParams, Px4Params
+from hil.model.rotors import RotorParams
 from hil.model.winch import WinchError, WinchParams
 from hil.records import check_value, describe, record_from_mapping
 from hil.trajectory import (
@@ -196,6 +197,7 @@ class Scenario:
     release: ReleaseSettings
     acceptance: AcceptanceSettings = field(default_factory=AcceptanceSettings)
     px4: Px4Params = field(default_factory=Px4Params)  # the PX4 thrust mapping, Section IV-B
+    rotors: RotorParams = field(default_factory=RotorParams)  # thrust curve, motor lag (off)
     impulses: tuple[Impulse, ...] = ()
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gusts: tuple[Gust, ...] = ()
@@ -230,6 +232,7 @@ _RECORDS: dict[str, type] = {
     "release": ReleaseSettings,
     "acceptance": AcceptanceSettings,
     "px4": Px4Params,
+    "rotors": RotorParams,
 }
 _SECTIONS: dict[str, set[str]] = {
     "scenario": {"name", "description", "duration_s", "paper", "default_controller", "ground_z"},
@@ -435,6 +438,7 @@ def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = 
         acceptance_table.setdefault("require_landing", True)
     acceptance = _section(AcceptanceSettings, acceptance_table, "acceptance")
     px4 = _section(Px4Params, data.get("px4", {}), "px4")
+    rotors = _section(RotorParams, data.get("rotors", {}), "rotors")
     dist = _check_keys("disturbance", data.get("disturbance", {}), _SECTIONS["disturbance"])
     impulses = []
     for i, imp in enumerate(dist.get("impulse", [])):
@@ -491,6 +495,7 @@ def scenario_from_dict(data: dict[str, Any], source_path: str = "", text: str = 
         release=release,
         acceptance=acceptance,
         px4=px4,
+        rotors=rotors,
         impulses=tuple(impulses),
         wind=wind,
         gusts=tuple(gusts),

@@ -185,7 +185,7 @@ def test_actuator_controls_drive_the_motors(link: Px4SimLink, px4: Px4Side) -> N
     time.sleep(0.05)
     f, tau = run(link, x, 1.0, 0.5)
     assert tau[0] < 0.0 and abs(tau[1]) < 1e-6  # the pitch step has settled
-    arm = link.config.geometry.arm_length / math.sqrt(2.0)
+    arm = link.rotors.arm_length / math.sqrt(2.0)
     assert tau[0] == pytest.approx(-2 * d * link.mixer.thrust_max * arm, rel=1e-6)
     assert f == pytest.approx(G_S + 2 * d * link.mixer.thrust_max, rel=1e-6)
 

@@ -19,13 +19,13 @@ from hil.emulator.px4 import (
     Px4Standin,
     Px4StandinConfig,
     Px4StandinRunner,
-    QuadXGeometry,
     RateGains,
     custom_mode_word,
 )
 from hil.model import dynamics as dyn
 from hil.model.disturbances import pack_gusts, pack_impulses
 from hil.model.params import PlantParams
+from hil.model.rotors import RotorParams
 from hil.model.state import IOMEGA, IQDOT, IQW, initial_state
 
 PARAMS = PlantParams()
@@ -387,7 +387,7 @@ def test_fault_options(bench: Bench) -> None:
 
 def make_inner(tau_s: float = 0.03) -> InnerLoop:
     mapping = Px4Mapping(G_S)
-    return InnerLoop(mapping, QuadXGeometry(motor_tau_s=tau_s), RateGains(), PARAMS.J)
+    return InnerLoop(mapping, RotorParams(motor_tau_s=tau_s), RateGains(), PARAMS.J)
 
 
 def run_inner(inner: InnerLoop, seconds: float, throttle: float, rates=(0.0, 0.0, 0.0)):

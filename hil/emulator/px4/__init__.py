@@ -31,13 +31,12 @@ from hil.emulator.px4.coupling import (
     ImuModel,
     InnerLoop,
     MotorLag,
-    QuadXGeometry,
     QuadXMixer,
-    RateGains,
 )
 from hil.emulator.px4.mavlink import PacketSink
 from hil.emulator.px4.runner import Px4StandinRunner
 from hil.emulator.px4.standin import Px4Standin
+from hil.model.rotors import RateGains
 
 __all__ = [
     "CMD_ARM_DISARM",
@@ -55,7 +54,6 @@ __all__ = [
     "Px4Standin",
     "Px4StandinConfig",
     "Px4StandinRunner",
-    "QuadXGeometry",
     "QuadXMixer",
     "RateGains",
     "SetpointRecord",

@@ -16,7 +16,7 @@ from drivers.px4.spec import (
     OFFBOARD_PROOF_OF_LIFE_S,
     VEHICLE_SYSID,
 )
-from hil.emulator.px4.coupling import QuadXGeometry, RateGains
+from hil.model.rotors import RateGains
 
 
 @dataclass
@@ -31,8 +31,9 @@ class Px4Faults:
 
 @dataclass(frozen=True)
 class Px4StandinConfig:
-    """Identity, link, rates, failsafe timing and the vehicle model of the stand-in (the
-    thrust mapping is the scenario's, :class:`hil.model.params.Px4Params`)."""
+    """Identity, link, rates, failsafe timing and the rate loop of the stand-in (the thrust
+    mapping and the rotors are the scenario's: :class:`hil.model.params.Px4Params`,
+    :class:`hil.model.rotors.RotorParams`)."""
 
     host: str = "127.0.0.1"
     port: int = 0  # 0: chosen free by the OS (see ``Px4Standin.port``)
@@ -57,7 +58,6 @@ class Px4StandinConfig:
     max_rate: float = MAX_BODY_RATE  # rad/s, rate setpoint clip
     attitude_gain: float = 6.5  # 1/s, hold-mode attitude P (PX4 MC_ROLL_P)
     vz_gain: float = 2.0  # 1/s, hold/land vertical speed P
-    geometry: QuadXGeometry = field(default_factory=QuadXGeometry)
     gains: RateGains = field(default_factory=RateGains)
 
     def __post_init__(self) -> None:

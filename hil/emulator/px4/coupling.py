@@ -1,9 +1,11 @@
-"""The PX4 vehicle's coupling to the plant: rate loop, quad-X mixer and motor lag from a
-throttle and a body-rate setpoint to the thrust f (N) and body torque (FLU, N m) on the plant,
-and the IMU, magnetometer and barometer readings of the plant state.
+"""The PX4 vehicle's coupling to the plant: rate loop, quad-X mixer, thrust curve and motor lag
+from a throttle and a body-rate setpoint to the thrust f (N) and body torque (FLU, N m) on the
+plant, and the IMU, magnetometer and barometer readings of the plant state.
 
-The throttle maps to thrust by the inverse of the paper's mapping (Section IV-B),
-``f = G_s + (u - u_h) / k_f`` (:meth:`drivers.px4.mapping.Px4Mapping.thrust`).
+Mixer, thrust curve and lag are :mod:`hil.model.rotors`'s, the simulator's own. Without the
+scenario's rotor model the throttle maps to thrust by the inverse of the paper's mapping
+(Section IV-B), ``f = G_s + (u - u_h) / k_f`` (:meth:`drivers.px4.mapping.Px4Mapping.thrust`);
+with it, by the real motors' curve.
 """
 
 from __future__ import annotations
@@ -15,49 +17,17 @@ import numpy as np
 
 from drivers.px4.mapping import Px4Mapping
 from hil.frames import flu_from_frd, frd_from_flu, q_ned_from_frd_from_world_flu, rotation_from_quat
+from hil.model import rotors as rotor_model
+from hil.model.rotors import RateGains, RotorParams
 from hil.model.state import IOMEGA, IQDOT, IZ, QUAT_WXYZ
 
 # Earth magnetic field used for HIGHRES_IMU (gauss, NED): a mid-latitude value, a choice.
 MAG_NED_GAUSS = np.array([0.21, 0.01, 0.42])
 
 
-@dataclass(frozen=True)
-class QuadXGeometry:
-    """PX4 quad X: motors 1 front-right (CCW), 2 rear-left (CCW), 3 front-left (CW), 4 rear-right
-    (CW); positions in FRD at 45 degrees, ``km`` the rotor drag torque per newton of thrust (m).
-    ``thrust_max`` is one motor's maximum thrust (N); None takes it from the throttle mapping
-    (throttle 1 = all four at maximum). F450-class defaults, a choice."""
-
-    arm_length: float = 0.225
-    km: float = 0.016
-    motor_tau_s: float = 0.03
-    thrust_max: float | None = None
-
-    def positions_frd(self) -> np.ndarray:
-        a = self.arm_length / math.sqrt(2.0)
-        return np.array([[a, a], [-a, -a], [a, -a], [-a, a]])
-
-    def km_signs(self) -> np.ndarray:
-        return np.array([1.0, 1.0, -1.0, -1.0])  # CCW rotors push the body to positive FRD yaw
-
-    def motor_thrust_max(self, mapping: Px4Mapping) -> float:
-        """One motor's maximum thrust (N): ``thrust_max``, or a quarter of the thrust of
-        throttle 1."""
-        return mapping.thrust(1.0) / 4.0 if self.thrust_max is None else self.thrust_max
-
-
-@dataclass(frozen=True)
-class RateGains:
-    """Body-rate PID per FRD axis: torque = J (kp e + ki int(e) - kd d(omega)/dt), int clipped."""
-
-    kp: tuple[float, float, float] = (20.0, 20.0, 10.0)
-    ki: tuple[float, float, float] = (5.0, 5.0, 2.0)
-    kd: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    i_limit: tuple[float, float, float] = (0.3, 0.3, 0.3)  # rad
-
-
 class RateController:
-    """PX4-like body-rate PID in FRD with derivative on the measurement; output in N m."""
+    """PX4-like body-rate PID in FRD with derivative on the measurement; output in N m
+    (:func:`hil.model.rotors.rate_pid_step`, the simulator's rate loop)."""
 
     def __init__(self, gains: RateGains, J: tuple[float, float, float]) -> None:
         self.kp = np.array(gains.kp)
@@ -68,73 +38,80 @@ class RateController:
         self.reset()
 
     def reset(self) -> None:
-        self.integral = np.zeros(3)
-        self._omega_prev: np.ndarray | None = None
+        self.state = np.zeros(rotor_model.RATE_STATE_SIZE)  # integral, last rate
 
     def update(self, dt: float, rate_sp_frd: np.ndarray, omega_frd: np.ndarray) -> np.ndarray:
-        err = rate_sp_frd - omega_frd
-        d_omega = np.zeros(3)
-        if dt > 0.0:
-            self.integral = np.clip(self.integral + err * dt, -self.i_limit, self.i_limit)
-            if self._omega_prev is not None:
-                d_omega = (omega_frd - self._omega_prev) / dt
-        self._omega_prev = omega_frd.copy()
-        return np.asarray(self.J * (self.kp * err + self.ki * self.integral - self.kd * d_omega))
+        out = np.empty(3)
+        rotor_model.rate_pid_step(
+            np.asarray(rate_sp_frd, dtype=float), np.asarray(omega_frd, dtype=float),
+            self.state, dt, self.kp, self.ki, self.kd, self.i_limit, self.J, out,
+        )  # fmt: skip
+        return out
 
 
 class QuadXMixer:
-    """Control allocation for the PX4 quad X: (f, tau_frd) <-> four rotor thrusts."""
+    """Control allocation for the PX4 quad X (:mod:`hil.model.rotors`): (f, tau_frd) <-> four
+    rotor thrusts (N), each within [0, thrust_max]."""
 
-    def __init__(self, geometry: QuadXGeometry, thrust_max: float) -> None:
-        pos = geometry.positions_frd()
-        km = geometry.km * geometry.km_signs()
-        # Thrust T_i along -z_FRD at (x_i, y_i): moment r x F = (-y_i T_i, x_i T_i, 0), plus the
-        # rotor drag km_i T_i about z (PX4 ActuatorEffectivenessRotors: ct r x axis - ct km axis).
-        self.B = np.vstack([np.ones(4), -pos[:, 1], pos[:, 0], km])
+    def __init__(self, rotors: RotorParams, thrust_max: float) -> None:
+        self.B = rotors.allocation()
         self.B_inv = np.linalg.inv(self.B)
         self.thrust_max = float(thrust_max)
+        self.saturated = False  # the last allocation clipped a motor
 
     def allocate(self, f: float, tau_frd: np.ndarray) -> np.ndarray:
         """Rotor thrusts (N) for the demand, each saturated to [0, thrust_max]."""
-        t = self.B_inv @ np.array([f, tau_frd[0], tau_frd[1], tau_frd[2]])
-        return np.clip(t, 0.0, self.thrust_max)
+        out = np.empty(rotor_model.N_ROTORS)
+        self.saturated = rotor_model.allocate(
+            f, tau_frd[0], tau_frd[1], tau_frd[2], self.B_inv, self.thrust_max, out
+        )
+        return out
 
     def wrench(self, thrusts: np.ndarray) -> tuple[float, np.ndarray]:
         """Collective thrust (N) and body torque (FRD, N m) of rotor thrusts."""
-        w = self.B @ thrusts
-        return float(w[0]), np.asarray(w[1:4])
+        w = np.empty(4)
+        rotor_model.wrench(thrusts, self.B, w)
+        return float(w[0]), w[1:4].copy()
 
 
 class MotorLag:
-    """First-order lag per motor, exact discretisation: T += (T_cmd - T)(1 - exp(-dt/tau))."""
+    """First-order lag per motor (:func:`hil.model.rotors.lag_step`, exact discretisation)."""
 
-    def __init__(self, tau_s: float, n: int = 4) -> None:
+    def __init__(self, tau_s: float, n: int = rotor_model.N_ROTORS) -> None:
         self.tau_s = tau_s
         self.thrust = np.zeros(n)
 
     def update(self, dt: float, cmd: np.ndarray) -> np.ndarray:
-        if self.tau_s <= 0.0:
-            self.thrust = cmd.copy()
-        elif dt > 0.0:
-            self.thrust = self.thrust + (cmd - self.thrust) * (1.0 - math.exp(-dt / self.tau_s))
+        rotor_model.lag_step(self.thrust, cmd, dt, self.tau_s)
         return self.thrust
 
 
+def vehicle_thrust_max(mapping: Px4Mapping, rotors: RotorParams) -> float:
+    """One motor's maximum thrust (N): with the rotor model, the one whose real curve holds the
+    vehicle at the hover throttle; without, a quarter of the paper's thrust of throttle 1."""
+    if rotors.enabled:
+        return rotors.motor_thrust_max(mapping.G_s, mapping.u_h)
+    return mapping.thrust(1.0) / 4.0
+
+
 class InnerLoop:
-    """Throttle + FRD rate setpoint -> (f, tau_flu) through rate PID, mixer and motor lag."""
+    """Throttle + FRD rate setpoint -> (f, tau_flu) through rate PID, mixer, the motors' thrust
+    curve (with the rotor model) and motor lag."""
 
     def __init__(
         self,
         mapping: Px4Mapping,
-        geometry: QuadXGeometry,
+        rotors: RotorParams,
         gains: RateGains,
         J: tuple[float, float, float],
     ) -> None:
         self.mapping = mapping
+        self.rotors = rotors
         self.rate = RateController(gains, J)
-        self.mixer = QuadXMixer(geometry, geometry.motor_thrust_max(mapping))
-        self.motors = MotorLag(geometry.motor_tau_s)
+        self.mixer = QuadXMixer(rotors, vehicle_thrust_max(mapping, rotors))
+        self.motors = MotorLag(rotors.motor_tau_s)
         self.motor_command = np.zeros(4)  # rotor thrusts demanded of the motors (N), before lag
+        self.saturations = 0  # updates whose allocation clipped a motor
 
     def reset(self) -> None:
         self.rate.reset()
@@ -143,8 +120,8 @@ class InnerLoop:
 
     @property
     def actuator_outputs(self) -> np.ndarray:
-        """The motor outputs PX4 would drive, 0..1 per motor (thrust linear in the output,
-        PX4's THR_MDL_FAC = 0), in PX4's motor order."""
+        """The motor outputs PX4 would drive, 0..1 per motor (PX4's belief: thrust linear in
+        the output, THR_MDL_FAC = 0), in PX4's motor order."""
         return self.motor_command / self.mixer.thrust_max
 
     def update(
@@ -158,10 +135,23 @@ class InnerLoop:
         if not armed:
             self.reset()
             return 0.0, np.zeros(3)
-        f_demand = max(0.0, self.mapping.thrust(float(np.clip(throttle, 0.0, 1.0))))
+        u = float(np.clip(throttle, 0.0, 1.0))
+        if self.rotors.enabled:  # PX4's collective: u of the four motors' maximum
+            f_demand = rotor_model.N_ROTORS * self.mixer.thrust_max * u
+        else:
+            f_demand = max(0.0, self.mapping.thrust(u))
         tau_demand = self.rate.update(dt, rate_sp_frd, omega_frd)
         self.motor_command = self.mixer.allocate(f_demand, tau_demand)
-        thrusts = self.motors.update(dt, self.motor_command)
+        self.saturations += int(self.mixer.saturated)
+        target = self.motor_command
+        if self.rotors.enabled:
+            target = np.empty(rotor_model.N_ROTORS)
+            ro = self.rotors
+            rotor_model.real_thrusts(
+                self.motor_command, self.mixer.thrust_max, ro.thrust_curve, ro.px4_thrust_model,
+                target,
+            )  # fmt: skip
+        thrusts = self.motors.update(dt, target)
         f, tau_frd = self.mixer.wrench(thrusts)
         return f, np.asarray(flu_from_frd(tau_frd))
 

@@ -120,6 +120,7 @@ from hil.emulator.px4.coupling import ImuModel, InnerLoop, hold_setpoint
 from hil.emulator.px4.mavlink import UdpLink, finite
 from hil.frames import frd_from_flu, q_ned_from_frd_from_world_flu
 from hil.model.params import PlantParams, Px4Params
+from hil.model.rotors import RotorParams
 from hil.model.state import IOMEGA, IQDOT, IQW, initial_state
 
 HOLD_LIKE_MODES = (MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_ACRO, MAIN_STABILIZED)
@@ -134,13 +135,15 @@ class Px4Standin:
         config: Px4StandinConfig | None = None,
         params: PlantParams | None = None,
         px4: Px4Params | None = None,
+        rotors: RotorParams | None = None,
     ) -> None:
         self.config = config or Px4StandinConfig()
         self.params = params or PlantParams()
         self.faults = Px4Faults()
         self.counters = Px4Counters()
         self.mapping = Px4Mapping.from_params(self.params, px4)
-        self.inner = InnerLoop(self.mapping, self.config.geometry, self.config.gains, self.params.J)
+        self.rotors = rotors or RotorParams()
+        self.inner = InnerLoop(self.mapping, self.rotors, self.config.gains, self.params.J)
 
         cfg = self.config
         self.link = UdpLink(cfg.host, cfg.port, cfg.sysid, cfg.compid, cfg.remote, self.counters)
