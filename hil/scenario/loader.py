@@ -63,11 +63,32 @@ class SimSettings:
 
 @dataclass(frozen=True)
 class SensorSettings:
-    """Motion-capture model: rate, latency, white position noise (std, m) per marker.
+    """Motion-capture model: rate, latency, white position noise (std, m) per marker, and the
+    feed's way to the onboard computer (per-frame jitter, lost frames, the network hop).
 
     Rates are derived from the positions by a first-order filtered difference with time constant
     ``rate_filter_s`` (a documented smoothing differentiator). Attitude and body rates are taken
     from the autopilot's estimate, exact here.
+
+    The feed as the paper's hardware had it (Qualisys over WiFi to the onboard Raspberry Pi);
+    each of these is 0 (off) by default, and with all of them 0 a flight is the flight without
+    them, to the bit. Frame k, captured at t_k, arrives at ``t_k + d_k`` with
+    ``d_k = latency_s + network_latency_s + jitter_s * u1 + network_jitter_s * u2``:
+
+    * ``jitter_s``: the capture-to-output delay's random part per frame, uniform on
+      ``[0, jitter_s]`` (choice: bounded, so that the largest delay is known; u1 uniform);
+    * ``network_latency_s`` and ``network_jitter_s``: the hop to the onboard computer, a fixed
+      part plus a uniform one on ``[0, network_jitter_s]`` (choice, as above; u2 uniform);
+    * ``dropout``: the probability that a frame is lost on its way (never delivered, and not
+      taken: the recorded measurement columns stay at the last frame taken).
+
+    The stream is in order (choice: QTM's real-time stream over TCP delivers in order): a frame
+    never overtakes an earlier one, it arrives at ``max(t_k + d_k, the arrival of the
+    previous frame delivered)``. The onboard computer stamps a frame on arrival (the rate filter's
+    dt is the time between arrivals, as the bench's emulator stamps frames when it publishes
+    them). The per-frame draws (u1, u2 and the loss test, three uniform numbers per frame) come
+    before the flight from a generator of their own (:func:`hil.sim.kernel.frame_delays`), so
+    the noise's draws are those of a flight without them.
     """
 
     enabled: bool = False
@@ -75,6 +96,10 @@ class SensorSettings:
     latency_s: float = 0.005
     noise_std_m: float = 0.0005
     rate_filter_s: float = 0.01
+    jitter_s: float = 0.0
+    dropout: float = 0.0
+    network_latency_s: float = 0.0
+    network_jitter_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
@@ -87,6 +112,23 @@ class SensorSettings:
             raise ParamError(f"noise_std_m: must be >= 0, got {self.noise_std_m}")
         if not self.rate_filter_s >= 0:
             raise ParamError(f"rate_filter_s: must be >= 0, got {self.rate_filter_s}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ParamError(f"dropout: must be a probability in [0, 1), got {self.dropout}")
+        delays = ("jitter_s", "network_latency_s", "network_jitter_s")
+        for name in delays:
+            if not getattr(self, name) >= 0:
+                raise ParamError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        total = self.latency_s + sum(getattr(self, name) for name in delays)
+        if not total < 1.0:  # named by the key that takes the sum (in this order) to 1 s
+            part = self.latency_s
+            for name in delays:
+                part += getattr(self, name)
+                if not part < 1.0:
+                    break
+            raise ParamError(
+                f"{name}: a frame's largest delay (latency_s + jitter_s + network_latency_s + "
+                f"network_jitter_s) must be < 1 s, got {total:g} s"
+            )
 
 
 @dataclass(frozen=True)

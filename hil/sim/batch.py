@@ -1,16 +1,17 @@
 """Batch mode: many flights stepped by one compiled, parallel kernel (Monte Carlo campaigns).
 
 Every flight of a batch has its own scenario values (plant, controller gains and model,
-trajectory, sensor latency/noise/filter, platform, release, wind, gusts, impulses) and its own
-seed; flights whose rates and duration agree run in one call of :func:`_fly_kernel`, one flight
-per core at a time (``numba.prange``). Each flight is :func:`hil.sim.kernel.fly`, the compiled
-loop :func:`hil.sim.simulate` runs, so a batch flight is the flight ``hil sim`` flies, to the
-bit (``tests/sim/test_batch_features.py`` checks each feature).
+trajectory, sensor latency/noise/filter and the feed's jitter, loss and network hop, platform,
+release, wind, gusts, impulses) and its own seed; flights whose rates and duration agree run
+in one call of :func:`_fly_kernel`, one flight per core at a time (``numba.prange``). Each
+flight is :func:`hil.sim.kernel.fly`, the compiled loop :func:`hil.sim.simulate` runs, so a
+batch flight is the flight ``hil sim`` flies, to the bit (``tests/sim/test_batch_features.py``
+checks each feature).
 
 The Table II/III metrics come from the recorded rows through
 :func:`analysis.metrics.flight_metrics`, as for a recording. A batch keeps of the events the
-first of each kind and their counts (release, touchdown, end stop, slack, stop, winch limit);
-the full list is the re-flown flight's.
+first of each kind and their counts (release, touchdown, end stop, slack, stop, winch limit,
+frame dropped); the full list is the re-flown flight's.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ _REC_INDEX = np.array([kernel.ROW_COLUMNS.index(c) for c in REC_COLUMNS], dtype=
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _fly_kernel(
-    X, P, G, S, ref_idx, refs_ctrl, refs_rec, ENV, IMP, GUST, WIND, CFG, Z,
+    X, P, G, S, ref_idx, refs_ctrl, refs_rec, ENV, IMP, GUST, WIND, CFG, Z, FD,
     h, n_steps_total, spt, spr, spf, rec_cols,
 ):  # pragma: no cover - compiled  # fmt: skip
     """Every flight in :func:`hil.sim.kernel.fly` in one call, one flight per core at a time;
@@ -59,7 +60,7 @@ def _fly_kernel(
         r = ref_idx[i]
         kernel.fly(
             X[i], P[i], G[i], S[i], refs_ctrl[r], refs_rec[r], ENV[i], IMP[i], GUST[i], WIND[i],
-            CFG[i], Z[i], h, n_steps_total, spt, spr, spf, to_end, True, rec_cols, REC[i],
+            CFG[i], Z[i], FD[i], h, n_steps_total, spt, spr, spf, to_end, True, rec_cols, REC[i],
             np.empty((n_frames, 6)), np.empty(n_frames), LI[i], np.zeros(kernel.LF_SIZE), EV[i],
             K[i],
         )  # fmt: skip
@@ -148,6 +149,7 @@ def fly_batch(
         X, P, G, S, ENV, CFG, WIND = [], [], [], [], [], [], []
         imps, gusts = [], []
         Z = np.zeros((len(idx), n_frames if spf else 1, 6))
+        FD = np.empty((len(idx), n_frames))
         names: list[str] = []
         seed_used: list[int] = []
         for j, i in enumerate(idx):
@@ -173,11 +175,12 @@ def fly_batch(
             gusts.append(pack_gusts(sc.gusts))
             if spf and sc.sensor.noise_std_m:
                 Z[j] = np.random.default_rng(seed).standard_normal((n_frames, 6))
+            FD[j] = kernel.frame_delays(sc, n_frames, seed)
         Xa = np.ascontiguousarray(np.stack(X))
         LI, REC, EV, K = _fly_kernel(
             Xa, np.stack(P), np.stack(G), np.stack(S), ref_idx,
             np.ascontiguousarray(np.stack(refs_c)), np.ascontiguousarray(np.stack(refs_r)),
-            np.stack(ENV), _pad(imps, 5), _pad(gusts, 1), np.stack(WIND), np.stack(CFG), Z,
+            np.stack(ENV), _pad(imps, 5), _pad(gusts, 1), np.stack(WIND), np.stack(CFG), Z, FD,
             h, n_steps, spt, spr, spf, _REC_INDEX,
         )  # fmt: skip
         for j, i in enumerate(idx):

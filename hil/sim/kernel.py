@@ -4,8 +4,9 @@ batch mode (:func:`hil.sim.batch.fly_batch`), one kernel for both.
 :func:`fly` runs scenario -> trajectory -> controller -> plant at fixed step: the compiled plant
 step (:func:`hil.model.dynamics.advance_using`, RK4 at the plant rate) between controller ticks
 (:func:`hil.control.laws.control_step`, zero-order hold), the motion-capture model of
-:mod:`hil.sim.sensors` (frames at the sensor rate, latency queue, seeded noise drawn beforehand in
-the generator's order, q from the markers, the filtered difference), the platform and its
+:mod:`hil.sim.sensors` (frames at the sensor rate, each frame's delay and loss drawn beforehand
+(:func:`frame_delays`), the in-order latency queue, seeded noise drawn beforehand in the
+generator's order, q from the markers, the filtered difference), the platform and its
 follower (:func:`hil.sim.reference.platform_state`), Algorithm 1
 (:func:`hil.sim.release.release_condition`) and the events and stop rules of
 :class:`hil.sim.flight.FlightMonitor`. It records the full row of :data:`ROW_COLUMNS` at the
@@ -58,10 +59,12 @@ from hil.recording.schema import (
     STATE_COLUMNS,
 )
 from hil.scenario.loader import Scenario
+from hil.sim import sensors
 from hil.sim.flight import DIVERGENCE_ERROR_M, SLACK_TOLERANCE_S, SWING_LIMIT_RAD, RunStatus
 from hil.sim.sensors import filtered_rate
 
-# Per-flight configuration vector CFG.
+# Per-flight configuration vector CFG (C_LATENCY for the record: the loop takes each frame's
+# delay from its f_delay argument, frame_delays).
 C_LATENCY, C_NOISE, C_TAU = 0, 1, 2
 C_PLAT_ON, C_FOLLOW, C_PLAT_X, C_PLAT_Y, C_PLAT_H, C_SIZE_X, C_SIZE_Y = 3, 4, 5, 6, 7, 8, 9
 C_REL_ON, C_DR, C_SWING_DEG, C_SWING_RAD, C_REL_SPEED, C_EARLIEST = 10, 11, 12, 13, 14, 15
@@ -86,13 +89,14 @@ assert len(ROW_COLUMNS) == ROW_SIZE
 # Event kinds (the counts' order) and the event log's rows [kind, t, values (6)].
 K_KINDS = (
     "release", "touchdown_platform", "touchdown_ground", "end_stop", "cable_slack", "stop",
-    "winch_limit",
+    "winch_limit", "frame_dropped",
 )  # fmt: skip
-K_REL, K_TDP, K_TDG, K_END, K_SLACK, K_STOP, K_WINCH = range(7)
-K_SIZE = 7
+K_REL, K_TDP, K_TDG, K_END, K_SLACK, K_STOP, K_WINCH, K_DROP = range(8)
+K_SIZE = 8
 EV_KIND, EV_T, EV_VALUES = 0, 1, 2
 EV_WIDTH = 8
-EV_PER_STEP = 8  # no loop iteration logs more (release, touchdown, winch, end stop, slack, stop)
+# no loop iteration logs more (frame dropped, release, touchdown, winch, end stop, slack, stop)
+EV_PER_STEP = 8
 
 # Stop codes (LI[LI_CODE]): 0 none, then the stop rules of FlightMonitor in its order.
 STOP_NONFINITE, STOP_SLACK, STOP_SWING, STOP_QUAD_GROUND, STOP_CONTACT, STOP_DIVERGED = range(1, 7)
@@ -178,15 +182,19 @@ def _record(rows, k, rec_cols, row, t, x, tension, out, S, meas, refs_rec, cfg):
 
 @numba.njit(cache=True, error_model="numpy")
 def fly(
-    x, P, G, S, refs_ctrl, refs_rec, env, impulses, gusts, wind, cfg, Z,
+    x, P, G, S, refs_ctrl, refs_rec, env, impulses, gusts, wind, cfg, Z, f_delay,
     h, n_steps_total, spt, spr, spf, stop_at, first_only, rec_cols, rows,
     fq, f_arrive, LI, LF, evlog, counts,
 ):  # pragma: no cover - compiled  # fmt: skip
     """Fly (on) one flight of :func:`hil.sim.simulate` until it ends or a plant interval reaches
-    step ``stop_at`` (module doc); returns whether it ended (also in ``LI[LI_DONE]``)."""
+    step ``stop_at`` (module doc); returns whether it ended (also in ``LI[LI_DONE]``).
+
+    Frame k (captured at step k * spf) has the noise ``Z[k]`` and the delay ``f_delay[k]`` (s;
+    NaN: lost, not queued, counted as ``frame_dropped``); the queue ``fq`` / ``f_arrive`` holds
+    the frames taken, in capture order, each arriving at the later of its own arrival and the
+    previous one's (an in-order stream)."""
     n_rec = refs_rec.shape[0]
     sensor = spf > 0
-    latency = cfg[C_LATENCY]
     noise = cfg[C_NOISE]
     tau = cfg[C_TAU]
     plat_on = cfg[C_PLAT_ON] > 0.5
@@ -225,14 +233,21 @@ def fly(
     while True:
         t = step * h
         if sensor and step % spf == 0:
-            for j in range(3):
-                fq[f_tail, j] = x[IX + j]
-                fq[f_tail, 3 + j] = x[IP_PAYLOAD + j]
-            if noise != 0.0:
-                for j in range(6):
-                    fq[f_tail, j] += 0.0 + noise * Z[f_tail, j]
-            f_arrive[f_tail] = t + latency
-            f_tail += 1
+            frame = step // spf
+            if math.isnan(f_delay[frame]):  # lost on its way: an event the first time, a count
+                _log(evlog, LI, counts, True, K_DROP, t, float(frame))
+            else:
+                for j in range(3):
+                    fq[f_tail, j] = x[IX + j]
+                    fq[f_tail, 3 + j] = x[IP_PAYLOAD + j]
+                if noise != 0.0:
+                    for j in range(6):
+                        fq[f_tail, j] += 0.0 + noise * Z[frame, j]
+                arrive = t + f_delay[frame]
+                if f_tail > 0 and f_arrive[f_tail - 1] > arrive:
+                    arrive = f_arrive[f_tail - 1]  # in order: not before the frame ahead of it
+                f_arrive[f_tail] = arrive
+                f_tail += 1
         if step % spt == 0 and step < n_steps_total:
             # --- controller tick -------------------------------------------------------------
             if sensor:
@@ -314,7 +329,7 @@ def fly(
         if step % spr == 0:
             k = step // spr
             if k < n_rec:
-                if sensor:
+                if sensor and f_tail > 0:  # the last frame taken
                     for j in range(6):
                         meas[j] = fq[f_tail - 1, j]
                 t_k = k * (spr * h)
@@ -382,7 +397,7 @@ def fly(
             if step % spr and k + 1 < n_rec:
                 k += 1
             if k < n_rec:
-                if sensor:
+                if sensor and f_tail > 0:  # the last frame taken
                     for j in range(6):
                         meas[j] = fq[f_tail - 1, j]
                 _record(rows, k, rec_cols, row, t, x, tension, out, S, meas, refs_rec, cfg)
@@ -424,6 +439,20 @@ def flight_config(sc: Scenario) -> np.ndarray:
     return c
 
 
+def frame_delays(sc: Scenario, n_frames: int, seed: int) -> np.ndarray:
+    """The ``f_delay`` argument of :func:`fly` for scenario ``sc`` flown with ``seed``: each of
+    its ``n_frames`` motion-capture frames' delay (s), NaN for a lost frame
+    (:func:`hil.sim.sensors.frame_delays`; all ``latency_s`` with the feed's jitter, loss and
+    network values 0). The draws come from the generator of
+    ``SeedSequence(seed, spawn_key=(1,))``, not the noise's (``default_rng(seed)``)."""
+    se = sc.sensor
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    return sensors.frame_delays(
+        n_frames, se.latency_s, se.jitter_s, se.network_latency_s, se.network_jitter_s,
+        se.dropout, rng,
+    )  # fmt: skip
+
+
 def flight_env(sc: Scenario) -> np.ndarray:
     """The plant's env vector at the start: ground height and the platform's footprint."""
     env = np.zeros(dyn.E_SIZE)
@@ -459,6 +488,9 @@ def event_of(row: np.ndarray) -> Event:
         return Event(t, kind, detail, tuple(v[0:5]))
     if kind == "winch_limit":
         return Event(t, kind, f"winch at its supply limit, l_dot {v[0]:+.3f} m/s", (v[0],))
+    if kind == "frame_dropped":
+        detail = f"motion-capture frame {v[0]:.0f} lost on its way (never delivered)"
+        return Event(t, kind, detail, (v[0],))
     if kind == "end_stop":
         return Event(t, kind, f"spool end stop at l = {v[0]:.3f} m", (v[0],))
     if kind == "cable_slack":

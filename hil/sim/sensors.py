@@ -7,6 +7,12 @@ atan2(dx, -dz)) and qdot comes from a first-order filtered difference (:class:`R
 constant ``rate_filter_s``): the smoothing differentiator
 ``v_k = a v_(k-1) + (1 - a) (q_k - q_(k-1)) / dt`` with ``a = tau / (tau + dt)``.
 Attitude and body rates come from the autopilot's estimate and are passed through exact.
+
+The feed's way to the onboard computer (:class:`hil.scenario.loader.SensorSettings`: per-frame
+jitter, lost frames, the network hop) is :func:`frame_delays` (each frame's delay, drawn before
+the flight) and :func:`in_order_arrivals` (the in-order stream); the compiled loop
+(:func:`hil.sim.kernel.fly`) queues frames by them. :class:`MocapSensor` is the fixed-latency
+model only.
 """
 
 from __future__ import annotations
@@ -30,6 +36,48 @@ def filtered_rate(
     """
     a = tau_s / (tau_s + dt)
     return a * rate_prev + (1.0 - a) * (value_new - value_prev) / dt
+
+
+def frame_delays(
+    n_frames: int,
+    latency_s: float,
+    jitter_s: float = 0.0,
+    network_latency_s: float = 0.0,
+    network_jitter_s: float = 0.0,
+    dropout: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """Each frame's delay from capture to arrival on the onboard computer (s), NaN for a frame
+    lost on its way: ``latency_s + network_latency_s + jitter_s * u1 + network_jitter_s * u2``,
+    lost where ``u3 < dropout`` (u1, u2, u3 uniform on [0, 1): the jitters uniform, a choice,
+    see :class:`hil.scenario.loader.SensorSettings`).
+
+    The three numbers of every frame are drawn (``rng.random((n_frames, 3))``, frame by frame)
+    whenever one of jitter_s, network_jitter_s, dropout is not 0, so that changing one of them
+    leaves the others' draws as they were; with all three 0 nothing is drawn (``rng`` may be
+    None) and every frame's delay is ``latency_s + network_latency_s`` (exactly ``latency_s``
+    without the network's fixed part).
+    """
+    fixed = latency_s + network_latency_s
+    if not (jitter_s or network_jitter_s or dropout):
+        return np.full(n_frames, fixed)
+    if rng is None:
+        raise ValueError("frame_delays: random delays or losses need a generator")
+    u = rng.random((n_frames, 3))
+    delays = fixed + jitter_s * u[:, 0] + network_jitter_s * u[:, 1]
+    delays[u[:, 2] < dropout] = np.nan
+    return delays
+
+
+def in_order_arrivals(t_capture: np.ndarray, delays: np.ndarray) -> np.ndarray:
+    """The arrival time of each frame of an in-order stream: ``max(t_capture + delay, the
+    arrival of the previous frame delivered)``; NaN for a lost frame (``delays`` NaN).
+
+    The compiled loop queues its frames so (the same sums, so the same bits)."""
+    arrive = np.asarray(t_capture, dtype=float) + np.asarray(delays, dtype=float)
+    kept = ~np.isnan(arrive)
+    arrive[kept] = np.maximum.accumulate(arrive[kept])
+    return arrive
 
 
 class RateFilter:

@@ -138,6 +138,7 @@ def simulate(
     noise = np.zeros((n_frames, 6))
     if sensor and scenario.sensor.noise_std_m:  # the generator's draws in the sensor's order
         noise = np.random.default_rng(seed).standard_normal((n_frames, 6))
+    f_delay = kernel.frame_delays(scenario, n_frames, seed)  # their own generator
     rows = np.full((n_rec, kernel.ROW_SIZE), np.nan)
     loop_i = np.zeros(kernel.LI_SIZE, dtype=np.int64)
     loop_f = np.zeros(kernel.LF_SIZE)
@@ -146,7 +147,7 @@ def simulate(
     args = (
         x, scenario.plant.to_array(), ctrl.gains, ctrl.state, ref_ctrl, ref_rec,
         kernel.flight_env(scenario), pack_impulses(scenario.impulses), pack_gusts(scenario.gusts),
-        np.asarray(scenario.wind, dtype=float), kernel.flight_config(scenario), noise,
+        np.asarray(scenario.wind, dtype=float), kernel.flight_config(scenario), noise, f_delay,
         h, n_steps, spt, spr, spf,
     )  # fmt: skip
     every_column = np.arange(kernel.ROW_SIZE)

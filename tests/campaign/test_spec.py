@@ -152,6 +152,46 @@ def test_values_reach_the_scenario() -> None:
     assert toml_path("duration_s") == ["scenario", "duration_s"]
 
 
+def test_the_mocap_feed_values_vary_per_flight() -> None:
+    """sensor.jitter_s, dropout, network_latency_s and network_jitter_s are scenario values like
+    the others: drawn per flight, through the loader (a drawn dropout >= 1 is its one-line
+    error, named with the flight), flown by the batch kernel and counted in the table."""
+    from hil.campaign.run import run_chunk
+
+    feed = {
+        "sensor.jitter_s": {"dist": "uniform", "low": 0.0, "high": 0.004},
+        "sensor.dropout": {"dist": "uniform", "low": 0.05, "high": 0.3},
+        "sensor.network_latency_s": {"dist": "choice", "values": [0.002]},
+        "sensor.network_jitter_s": {"dist": "uniform", "low": 0.0, "high": 0.004},
+    }
+    s = spec(feed, set={"sensor.enabled": True, "winch.enabled": True}, head={"flights": 3})
+    scenarios, _, seeds, values = s.flight_scenarios(range(3))
+    for i, sc in enumerate(scenarios):
+        assert sc.sensor.jitter_s == values["sensor.jitter_s"][i] > 0.0
+        assert sc.sensor.dropout == values["sensor.dropout"][i] >= 0.05
+        assert sc.sensor.network_latency_s == 0.002
+        assert sc.sensor.network_jitter_s == values["sensor.network_jitter_s"][i]
+    table = run_chunk(s, range(3))
+    assert table["seed"].to_list() == seeds
+    from hil.sim import simulate
+
+    again = simulate(scenarios[1], seed=seeds[1])  # the table's flight is hil sim's
+    assert table["n_frame_dropped"][1] == again.counts["frame_dropped"]
+    assert table["status"][1] == again.status.value
+    frames = 15 * 200 + 1
+    for i, n in enumerate(table["n_frame_dropped"].to_list()):
+        p = values["sensor.dropout"][i]
+        assert abs(n - p * frames) < 5 * (frames * p * (1 - p)) ** 0.5, (i, n, p)
+    too_lossy = spec(
+        {"sensor.dropout": {"dist": "uniform", "low": 0.6, "high": 1.2}},
+        set={"sensor.enabled": True},
+    )
+    with pytest.raises(
+        CampaignError, match=r"flight \d+ \(sensor\.dropout = 1\.[0-9]+\).*dropout: must be a prob"
+    ):
+        too_lossy.flight_scenarios(range(20))
+
+
 @pytest.mark.parametrize(
     ("vary", "message"),
     [

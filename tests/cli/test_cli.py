@@ -73,6 +73,29 @@ def test_bad_scenario_file_exit_code(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert str(bad) in err and "plant.M: must be > 0" in err and err.count("\n") == 1
 
 
+def test_sim_prints_the_lost_motion_capture_frames(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A scenario whose [sensor] loses frames: `hil sim` counts them with the other events (in
+    --json's counts and on the summary's events line), the first one in the events."""
+    from hil.scenario.loader import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "exp2_landing.toml").read_text()
+    old = "enabled = false      # the Qualisys model"
+    assert old in text
+    lossy = tmp_path / "lossy.toml"
+    lossy.write_text(text.replace(old, "dropout = 0.3\nenabled = true       # the Qualisys model"))
+    assert main(["sim", str(lossy), "--out", str(tmp_path / "a.mcap"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    n = data["counts"]["frame_dropped"]
+    frames = 15 * 200 + 1
+    assert abs(n - 0.3 * frames) < 5 * (frames * 0.3 * 0.7) ** 0.5
+    assert [e["kind"] for e in data["events"]].count("frame_dropped") == 1
+    assert main(["sim", str(lossy), "--out", str(tmp_path / "b.mcap")]) == 0
+    events_line = [line for line in capsys.readouterr().out.splitlines() if "events " in line]
+    assert len(events_line) == 1 and f"frame_dropped {n}" in events_line[0], events_line
+
+
 def test_unknown_controller_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     """argparse rejects an unknown controller name with exit 2."""
     with pytest.raises(SystemExit) as exc:

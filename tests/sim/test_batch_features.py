@@ -50,6 +50,8 @@ def past_the_end_stop(sc: Scenario, l_max: float) -> Scenario:
 
 SENSOR = {"enabled": True, "latency_s": 0.008, "noise_std_m": 0.001, "rate_filter_s": 0.02}
 EXACT_SENSOR = {"enabled": True, "latency_s": 0.0, "noise_std_m": 0.0, "rate_hz": 500.0}
+# the feed's way to the onboard computer: per-frame jitter, lost frames, the network hop
+FEED = {"jitter_s": 0.004, "dropout": 0.2, "network_latency_s": 0.003, "network_jitter_s": 0.006}
 WIND = {
     "velocity": [0.6, -0.4, 0.0],
     "gust": [{"peak": [1.0, 0.5, 0.0], "start_s": 2.0, "duration_s": 1.5}],
@@ -69,6 +71,21 @@ CASES: dict[str, tuple[Callable[[], Scenario], str | None, int]] = {
     "landing-as-bundled": (lambda: scenario("exp2_landing"), None, 0),
     "sensor-latency-noise": (lambda: variant("exp2_landing", sensor=SENSOR), None, 11),
     "sensor-exact": (lambda: variant("exp2_landing", sensor=EXACT_SENSOR), None, 0),
+    "mocap-feed": (  # with the winch model: without it these delays slacken the cable
+        lambda: variant("exp2_landing", sensor=SENSOR | FEED, winch={"enabled": True}),
+        None,
+        3,
+    ),
+    "mocap-feed-no-noise": (
+        lambda: variant("sim1_group1", sensor=SENSOR | FEED | {"noise_std_m": 0.0}),
+        None,
+        8,
+    ),
+    "mocap-half-lost": (
+        lambda: variant("exp2_landing", sensor={"enabled": True, "dropout": 0.5}),
+        None,
+        0,
+    ),
     "sensor-too-late": (
         lambda: variant("exp2_landing", sensor={"enabled": True, "latency_s": 0.03}),
         None,
@@ -161,6 +178,11 @@ def test_cases_cover_every_feature(flown: dict[str, tuple[Scenario, FlightOutcom
     assert by_id["gale"].status is RunStatus.LIMIT
     assert by_id["winch"].final_state[9] != by_id["landing"].final_state[9]
     assert by_id["winch-at-its-limits"].counts.get("winch_limit", 0) > 1
+    for case in ("mocap-feed", "mocap-feed-no-noise", "mocap-half-lost"):
+        assert by_id[case].status is RunStatus.COMPLETE, case
+        assert by_id[case].counts.get("frame_dropped", 0) > 1, case
+    assert by_id["mocap-feed"].landing["landed_on_platform"]
+    assert by_id["mocap-half-lost"].landing["landed_on_platform"]
 
 
 def test_simulate_batch_matches_single_flights() -> None:

@@ -25,16 +25,19 @@ KILLS = 6
 # mapped shared (np.memmap); the kernel keeps those pages when the process is killed.
 CHILD = textwrap.dedent(
     """
+    import inspect
     import sys
     import numpy as np
     import hil.sim.kernel as kernel
 
     reached = np.memmap(sys.argv[1], dtype=np.float64, mode="r+", shape=(1,))
     _fly = kernel.fly
+    names = list(inspect.signature(_fly.py_func).parameters)
+    at_h, at_li = names.index("h"), names.index("LI")
 
     def fly(*args):
         done = _fly(*args)
-        h, loop_i = args[12], args[23]  # fly's arguments h and LI
+        h, loop_i = args[at_h], args[at_li]  # fly's arguments h and LI
         reached[0] = loop_i[kernel.LI_STEP] * h
         return done
 
