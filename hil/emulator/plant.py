@@ -8,7 +8,8 @@ over PX4's simulator link, :mod:`hil.emulator.px4_hitl`, in real time only); the
 plant's tension; the electromagnet (:mod:`hil.emulator.electromagnet`) holds or lets go by the
 relay line; the platform model (:mod:`hil.emulator.platform`) follows ``cmd_vel``; the plant
 integrates one RK4 step. Motion capture frames (quadrotor and platform 6-DOF, payload marker) go
-out at ``mocap.rate_hz`` with the configured latency, noise and dropout.
+out at ``mocap.rate_hz`` with the configured latency, per-frame jitter and network delay (in
+capture order), noise and dropout.
 
 Two clocks:
 
@@ -74,6 +75,7 @@ from hil.model.winch import MX64_WINCH
 from hil.scenario.loader import Scenario
 from hil.sim.flight import FlightMonitor, RunStatus, truth_row
 from hil.sim.reference import start_state
+from hil.sim.sensors import frame_delays
 
 NS_PER_S = 1_000_000_000
 RELAY_PIN = 17
@@ -96,13 +98,26 @@ IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
 @dataclass(frozen=True)
 class MocapOptions:
-    """The emulated Qualisys feed."""
+    """The emulated Qualisys feed.
+
+    A frame's delay from capture to publication is ``latency_s + network_latency_s`` plus
+    uniform parts on ``[0, jitter_s]`` and ``[0, network_jitter_s]`` drawn per frame (the
+    simulator's model, :func:`hil.sim.sensors.frame_delays`, from a generator of its own seeded
+    by ``seed``, so the noise and dropout draws stay those of a feed without them), rounded to
+    plant steps; frames go out at frame instants only (the lockstep controller takes the frame
+    stamped at its tick), so a delay counts in whole frame periods, rounded down, as
+    ``latency_s`` alone always has. Frames go out in capture order: one never overtakes an
+    earlier one (several due at one instant go out together, in order, with that stamp).
+    """
 
     rate_hz: float = 100.0  # a multiple of the controller rate, at most 300 Hz
     latency_s: float = 0.0  # capture to publication (rounded to plant steps)
     noise_std_m: float = 0.0  # white noise on every marker position
     dropout: float = 0.0  # probability that a frame is lost
     seed: int = 0
+    jitter_s: float = 0.0  # random extra delay per frame, uniform on [0, jitter_s]
+    network_latency_s: float = 0.0  # the hop to the onboard computer: fixed part
+    network_jitter_s: float = 0.0  # and random part per frame, uniform on [0, network_jitter_s]
 
     def __post_init__(self) -> None:
         if not 0.0 < self.rate_hz <= 300.0:
@@ -111,6 +126,15 @@ class MocapOptions:
             raise ValueError(f"mocap latency_s: must be in [0, 0.1], got {self.latency_s}")
         if not self.noise_std_m >= 0.0 or not 0.0 <= self.dropout < 1.0:
             raise ValueError("mocap: noise_std_m must be >= 0 and dropout in [0, 1)")
+        for name in ("jitter_s", "network_latency_s", "network_jitter_s"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"mocap {name}: must be >= 0, got {getattr(self, name)}")
+        total = self.latency_s + self.jitter_s + self.network_latency_s + self.network_jitter_s
+        if not total < 1.0:
+            raise ValueError(
+                "mocap: latency_s + jitter_s + network_latency_s + network_jitter_s must be "
+                f"< 1 s, got {total:g} s"
+            )
 
 
 @dataclass(frozen=True)
@@ -254,6 +278,14 @@ class PlantEmulator:
         self.latency_steps = round(self.mocap.latency_s / self.h)
         self.n_steps = round(scenario.duration_s * sim.plant_hz)
         self.rng = np.random.default_rng(self.mocap.seed)
+        # each frame's delay in plant steps (all latency_steps without jitter and network)
+        m = self.mocap
+        delays = frame_delays(
+            self.n_steps // self.steps_per_frame + 2, m.latency_s, m.jitter_s,
+            m.network_latency_s, m.network_jitter_s,
+            rng=np.random.default_rng(np.random.SeedSequence(m.seed, spawn_key=(1,))),
+        )  # fmt: skip
+        self.frame_delay_steps = np.rint(delays / self.h).astype(np.int64)
 
         self.x = start_state(scenario)
         self.p = scenario.plant.to_array()
@@ -338,6 +370,9 @@ class PlantEmulator:
 
         self._captures: deque[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = deque()
         self._plat_captures: deque[np.ndarray | None] = deque()
+        self._due: deque[int] = deque()  # the frame instant each capture goes out at
+        self._n_captured = 0
+        self._streaming = False  # a frame has come due (from then on the truth goes every frame)
         self._truth: deque[tuple[int, str, object]] = deque()  # (due step, key, message)
         self._preflight_end = 0.0
         self._idle_s = 0.0
@@ -790,7 +825,7 @@ class PlantEmulator:
 
     # --- output ---------------------------------------------------------------------------
     def _frame(self) -> bool:
-        """Capture the markers now, publish the frame due now; False if none went out."""
+        """Capture the markers now, publish the frames due now; False if none went out."""
         quad = self.x[P_QUAD].copy()
         pay = self.x[IP_PAYLOAD : IP_PAYLOAD + 3].copy()
         if self.mocap.noise_std_m:
@@ -800,11 +835,23 @@ class PlantEmulator:
         yaw = self.platform.yaw if self.platform is not None else 0.0
         self._captures.append((quad, pay, self.x[IQW : IQW + 4].copy(), yaw))
         self._plat_captures.append(plat)
-        delay = self.latency_steps // self.steps_per_frame
-        if len(self._captures) <= delay:
+        # this capture's frame instant: its delay in whole frames, not before the one ahead
+        k = self._n_captured
+        self._n_captured += 1
+        delay = self.latency_steps
+        if k < self.frame_delay_steps.shape[0]:
+            delay = int(self.frame_delay_steps[k])
+        due = k + delay // self.steps_per_frame
+        if self._due and due < self._due[-1]:
+            due = self._due[-1]
+        self._due.append(due)
+        frames = []
+        while self._due and self._due[0] <= k:
+            self._due.popleft()
+            frames.append((self._captures.popleft(), self._plat_captures.popleft()))
+        if not frames and not self._streaming:
             return False
-        frame = self._captures.popleft()
-        plat_frame = self._plat_captures.popleft()
+        self._streaming = True
         t_ns = self.t_ns()
         blackout = self.faults.mocap_blackout
         if blackout is not None and blackout[0] <= self.t < blackout[0] + blackout[1]:
@@ -813,17 +860,19 @@ class PlantEmulator:
                 self.event("fault", f"injected: motion capture stops for {blackout[1]:g} s")
             self._publish_truth(t_ns)
             return False
-        if self.mocap.dropout and self.rng.random() < self.mocap.dropout:
-            self._publish_truth(t_ns)
-            return False
-        quad, pay, q_wxyz, yaw = frame
-        self._frame_mono[int(t_ns // 1_000_000) & 0xFFFFFFFF] = time.monotonic_ns()
-        if len(self._frame_mono) > 1000:
-            self._frame_mono.pop(next(iter(self._frame_mono)))
-        self._publish_bodies(t_ns, quad, pay, q_wxyz, plat_frame, yaw)
+        sent = False
+        for frame, plat_frame in frames:
+            if self.mocap.dropout and self.rng.random() < self.mocap.dropout:
+                continue
+            quad, pay, q_wxyz, yaw = frame
+            self._frame_mono[int(t_ns // 1_000_000) & 0xFFFFFFFF] = time.monotonic_ns()
+            if len(self._frame_mono) > 1000:
+                self._frame_mono.pop(next(iter(self._frame_mono)))
+            self._publish_bodies(t_ns, quad, pay, q_wxyz, plat_frame, yaw)
+            self.frames_sent += 1
+            sent = True
         self._publish_truth(t_ns)  # goes out TRUTH_DELAY_STEPS later
-        self.frames_sent += 1
-        return True
+        return sent
 
     def _publish_bodies(
         self,
