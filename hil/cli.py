@@ -120,6 +120,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             sensor=args.sensor,
             progress=cb,
             force=args.force,
+            ideal=args.ideal,
         )
     print(json.dumps(summary) if args.json else sim_summary_text(summary))
     return _flight_code(summary["status"])
@@ -358,6 +359,11 @@ def build_parser(completion: bool = False) -> argparse.ArgumentParser:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="switch the motion-capture model on or off (default: scenario's)",
+    )
+    p.add_argument(
+        "--ideal",
+        action="store_true",
+        help="the winch and rotor models off: f_l, f and tau act as commanded",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     campaign_cli.add_sim_args(p)

@@ -207,7 +207,7 @@ class Distribution:
 
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 _RECORD_TABLES = ("plant", "model", "sensor", "platform", "release", "sim", "acceptance",
-                  "attitude", "limits")  # fmt: skip
+                  "attitude", "limits", "px4", "rotors")  # fmt: skip
 
 
 def parse_path(path: str) -> list[str | int]:

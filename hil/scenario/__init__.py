@@ -4,6 +4,7 @@ from hil.scenario.loader import (
     Scenario,
     ScenarioError,
     bundled_scenarios,
+    idealised,
     load_scenario,
     resolve_scenario_path,
 )
@@ -12,6 +13,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "bundled_scenarios",
+    "idealised",
     "load_scenario",
     "resolve_scenario_path",
 ]

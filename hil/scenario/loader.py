@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -587,3 +587,14 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: {exc}") from None
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{path}: bad value ({exc})") from None
+
+
+def idealised(scenario: Scenario) -> Scenario:
+    """``scenario`` with the plant's realistic actuator models off: the winch
+    (:mod:`hil.model.winch`: f_l acts as commanded) and the rotors (:mod:`hil.model.rotors`: f
+    and tau act as commanded). Everything else, the motion-capture model included, is kept."""
+    plant = replace(scenario.plant, winch=replace(scenario.plant.winch, enabled=False))
+    model = replace(scenario.model, winch=replace(scenario.model.winch, enabled=False))
+    rotors = replace(scenario.rotors, enabled=False)
+    return replace(scenario, plant=plant, model=model, rotors=rotors)
+

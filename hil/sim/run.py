@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hil.scenario.loader import Scenario, ScenarioError, load_scenario
+from hil.scenario.loader import Scenario, ScenarioError, idealised, load_scenario
 
 DEMO_FLIGHTS = (
     ("exp1_t1", "adaptive"),
@@ -32,12 +32,14 @@ def run_sim(
     progress: Callable[[float], None] | None = None,
     force: bool = False,
     default_out: Path | None = None,
+    ideal: bool = False,
 ) -> dict[str, Any]:
     """Fly a scenario, stream its recording to disk and return the summary ``hil sim`` prints
     (``--json``: status, reason, scenario, controller, seed, log, duration_s, final_error,
     metrics, events, counts, and landing for a landing mission).
 
     ``scenario_name`` is a path, a bundled name or a Scenario record (a campaign's row).
+    ``ideal`` flies it with the winch and rotor models off (:func:`hil.scenario.idealised`).
 
     The recording's path (``out``, else ``default_out``, else ``logs/NAME_CTRL.mcap``, or the
     first free ``..._<k>.mcap``) is checked before the flight: an existing ``out`` without
@@ -57,6 +59,8 @@ def run_sim(
             f"{scenario.source_path}: no [controller.{controller}] table "
             f"(this scenario has: {', '.join(scenario.controllers)})"
         )
+    if ideal:
+        scenario = idealised(scenario)
     if sensor is not None:
         scenario = replace(scenario, sensor=replace(scenario.sensor, enabled=sensor))
     name = controller or scenario.default_controller

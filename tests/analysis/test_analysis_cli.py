@@ -16,14 +16,16 @@ SITL_ULOG = SHARED_REAL / "px4_pyulog_sample_px4_events_sitl.ulg"
 
 @pytest.fixture(scope="module")
 def sim_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:  # type: ignore[type-arg]
-    """A `hil sim` recording of exp1_t2 and the summary `hil sim --json` printed for it."""
+    """A `hil sim --ideal` recording of exp1_t2 and the summary `hil sim --json` printed for it
+    (the fit recovers the plant's coefficients where f and f_l act as recorded: with the rotor
+    model the thrust is the motors', not the command, and d_z comes out 0.51 for 0.3)."""
     import contextlib
     import io
 
     path = tmp_path_factory.mktemp("sim") / "exp1_t2.mcap"
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        assert main(["sim", "exp1_t2", "--out", str(path), "--json"]) == 0
+        assert main(["sim", "exp1_t2", "--ideal", "--out", str(path), "--json"]) == 0
     return path, json.loads(buf.getvalue())
 
 

@@ -32,7 +32,7 @@ from hil.frames import q_from_markers, rotation_from_quat
 from hil.model import dynamics as dyn
 from hil.model.params import PlantParams
 from hil.recording.schema import MEASUREMENT_COLUMNS
-from hil.scenario import Scenario, load_scenario
+from hil.scenario import Scenario, idealised, load_scenario
 from hil.scenario.loader import scenario_from_dict
 from hil.sim import RunStatus, simulate
 
@@ -292,7 +292,7 @@ def test_missing_columns_are_named() -> None:
 def test_fragmented_short_record_calls_nothing_excited() -> None:
     """100 Hz rows of a noisy flight (``hil sim --sensor``) leave few usable samples: nothing may
     be reported as excited from them, however fast the axes move."""
-    sc = load_scenario("exp1_t1")
+    sc = idealised(load_scenario("exp1_t1"))  # its slack events fragment the record
     sc = replace(sc, sensor=replace(sc.sensor, enabled=True))
     result = simulate(sc)
     frame = pl.DataFrame(result.columns)

@@ -20,7 +20,8 @@ METRIC_KEYS = {
 def test_sim_json_contract(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """`hil sim --json` prints one object with status, log, final_error and the 12 metrics."""
     out = tmp_path / "f.mcap"
-    code = main(["sim", "exp1_t1", "--controller", "lqr", "--out", str(out), "--json"])
+    argv = ["sim", "exp1_t1", "--controller", "lqr", "--ideal", "--out", str(out), "--json"]
+    code = main(argv)
     assert code == 0
     data = json.loads(capsys.readouterr().out)
     assert data["status"] == "COMPLETE" and data["controller"] == "lqr"

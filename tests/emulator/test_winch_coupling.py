@@ -17,7 +17,7 @@ from hil.emulator.plant import BENCH_WINCH
 from hil.emulator.winch_coupling import coupled_winch_force
 from hil.model import dynamics as dyn
 from hil.model.disturbances import pack_gusts, pack_impulses
-from hil.scenario import load_scenario
+from hil.scenario import idealised, load_scenario
 from hil.sim.simulator import start_state
 
 H_S = 0.001  # the emulator's plant step
@@ -25,7 +25,7 @@ H_S = 0.001  # the emulator's plant step
 
 @pytest.fixture
 def servo() -> Iterator[EmulatedMX64]:
-    scenario = load_scenario("exp1_t1")
+    scenario = idealised(load_scenario("exp1_t1"))
     with EmulatedMX64(params=BENCH_WINCH, l0=float(start_state(scenario)[3])) as s:
         s.set_register("Operating Mode", MODE_CURRENT)
         s.set_register("Torque Enable", 1)
@@ -39,7 +39,7 @@ def fly_cable(
     force: Callable[[EmulatedMX64, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float], float],
 ) -> dict[str, np.ndarray]:
     """The exp1_t1 vehicle held at hover thrust, the servo at ``goal_current`` (LSB)."""
-    scenario = load_scenario("exp1_t1")
+    scenario = idealised(load_scenario("exp1_t1"))
     plant = scenario.plant
     x = start_state(scenario)
     p = plant.to_array()
@@ -105,7 +105,7 @@ def test_holding_current_keeps_the_payload_still(servo: EmulatedMX64) -> None:
     (within the gear's Coulomb friction and the Goal Current's 3.36 mA steps)."""
     from hil.emulator.dynamixel import CURRENT_UNIT_A
 
-    scenario = load_scenario("exp1_t1")
+    scenario = idealised(load_scenario("exp1_t1"))
     weight = scenario.plant.m * scenario.plant.g
     hold = round(weight * servo.params.spool_radius / servo.params.torque_constant / CURRENT_UNIT_A)
     rows = fly_cable(servo, hold, 1.0, implicit)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -115,8 +116,10 @@ def test_bad_rotor_values_name_the_key() -> None:
 
 
 def with_rotors(name: str, **rotor_values: object) -> Scenario:
+    """The bundled scenario with only the rotor model (these values) on: no winch model."""
     raw = copy.deepcopy(scenario(name).raw)
     raw["rotors"] = {"enabled": True, **rotor_values}
+    raw["winch"] = {"enabled": False}
     return scenario_from_dict(raw, f"{name}-rotors")
 
 
@@ -126,6 +129,7 @@ def test_a_hover_with_the_rotor_model_stays_in_equilibrium() -> None:
     raw = copy.deepcopy(scenario("exp1_t1").raw)
     raw["trajectory"]["pd"] = raw["trajectory"]["p0"]
     raw["rotors"] = {"enabled": True, "thrust_curve": 0.4}
+    raw["winch"] = {"enabled": False}  # its Goal Current steps move the cable a little
     raw["scenario"]["duration_s"] = 3.0
     result = simulate(scenario_from_dict(raw, "hover"), "pd")
     assert result.status is RunStatus.COMPLETE
@@ -142,6 +146,7 @@ def test_the_rotor_model_changes_the_flight_and_counts_saturations() -> None:
     assert e_z_real > 1.3 * e_z_plain  # a weaker, slower thrust response
     raw = copy.deepcopy(scenario("exp1_t1").raw)
     raw["rotors"] = {"enabled": True, "thrust_curve": 0.3}
+    raw["winch"] = {"enabled": False}
     raw["px4"] = {"u_h": 0.9}
     starved = simulate(scenario_from_dict(raw, "starved"), "pd")
     assert starved.counts.get("rotor_saturation", 0) > 0
@@ -176,11 +181,17 @@ def test_px4_inverting_the_motors_curve_flies_as_linear_motors() -> None:
 
 
 def test_the_rate_loop_carries_the_baselines_that_raw_torques_saturate() -> None:
-    """Quadratic motors under PX4's default thrust model: the LQR baseline's start-up torques
-    (up to 3 N m) sent straight to the allocation saturate the motors and end the flight at
-    the swing limit; through the paper's rate mapping and PX4's rate loop it completes."""
-    raw_torque = simulate(with_rotors("exp1_t1", thrust_curve=1.0), "lqr")
+    """Quadratic motors under PX4's default thrust model, (19) with its rate feed-forward: the
+    LQR baseline's start-up torques (up to 3 N m) sent straight to the allocation saturate the
+    motors and end the flight at the swing limit; through the paper's rate mapping and PX4's
+    rate loop it completes."""
+
+    def quadratic(rate_loop: bool) -> Scenario:
+        sc = with_rotors("exp1_t1", thrust_curve=1.0, rate_loop=rate_loop)
+        return replace(sc, attitude=replace(sc.attitude, rate_feedforward=True))
+
+    raw_torque = simulate(quadratic(False), "lqr")
     assert raw_torque.status is RunStatus.LIMIT and raw_torque.t_end < 1.0
     assert raw_torque.counts["rotor_saturation"] > 100
-    through_rates = simulate(with_rotors("exp1_t1", thrust_curve=1.0, rate_loop=True), "lqr")
+    through_rates = simulate(quadratic(True), "lqr")
     assert through_rates.status is RunStatus.COMPLETE

@@ -121,7 +121,8 @@ def test_winch_off_is_the_plant_without_it() -> None:
 
 
 def test_scenario_winch_table(tmp_path: Path) -> None:
-    text = Path("scenarios/exp1_t1.toml").read_text()
+    text = Path("scenarios/sim1_group1.toml").read_text()  # no [winch] table of its own
+    assert "[winch]" not in text
     good = tmp_path / "w.toml"
     good.write_text(text + "\n[winch]\nenabled = true\ninertia = 1e-3\n")
     s = load_scenario(good)

@@ -15,7 +15,7 @@ from hil.emulator.plant import PlantEmulator
 from hil.emulator.px4 import Px4Standin
 from hil.emulator.px4_hitl import Px4SimLink
 from hil.model.params import Px4Params
-from hil.scenario import ScenarioError, load_scenario
+from hil.scenario import ScenarioError, idealised, load_scenario
 from hil.scenario.loader import SCENARIO_DIR
 
 BASE = (SCENARIO_DIR / "exp2_landing.toml").read_text()
@@ -66,11 +66,19 @@ def test_the_px4_table_reaches_the_driver_and_the_standins(tmp_path: Path) -> No
         assert standin_mapping == driver_mapping
         for f in (0.5 * G_s, G_s, G_s + 3.0):
             assert standin_mapping.thrust(driver_mapping.throttle(f)) == pytest.approx(f)
-        # throttle 1 is all four motors at their maximum thrust
+        # with the rotor model (as bundled) the motors' maximum holds hover at the table's u_h
+        assert scenario.rotors.enabled
         thrust_max = emulator.px4.inner.mixer.thrust_max
-        assert thrust_max == pytest.approx((G_s + (1.0 - 0.62) * G_s / 0.25) / 4.0)
+        assert thrust_max == pytest.approx(scenario.rotors.motor_thrust_max(G_s, 0.62))
     finally:
         emulator.close()
+    ideal = PlantEmulator(idealised(scenario), NO_BUS)
+    try:  # without it, throttle 1 is all four motors at their maximum thrust
+        assert isinstance(ideal.px4, Px4Standin)
+        ideal_max = ideal.px4.inner.mixer.thrust_max
+        assert ideal_max == pytest.approx((G_s + (1.0 - 0.62) * G_s / 0.25) / 4.0)
+    finally:
+        ideal.close()
 
     # the simulator link a real PX4 flies the plant through sizes its motors the same way
     link_emulator = PlantEmulator(

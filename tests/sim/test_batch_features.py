@@ -123,12 +123,15 @@ CASES: dict[str, tuple[Callable[[], Scenario], str | None, int]] = {
     "rotors": (lambda: variant("exp2_landing", rotors={"enabled": True}), None, 0),
     "rotors-saturated-with-sensor": (  # hover at 0.9 throttle: the motors saturate climbing
         lambda: variant(
-            "exp1_t1", rotors={"enabled": True, "thrust_curve": 0.3}, px4={"u_h": 0.9},
-            sensor=SENSOR, scenario=SHORT,
+            "exp1_t1",
+            rotors={"enabled": True, "thrust_curve": 0.3},
+            px4={"u_h": 0.9},
+            sensor=SENSOR,
+            scenario=SHORT,
         ),
         "pd",
         3,
-    ),  # fmt: skip
+    ),
     "lqr-record-50hz": (
         lambda: variant("exp1_t1", sim={"record_hz": 50.0}, scenario=SHORT),
         "lqr",

@@ -9,9 +9,12 @@ calls, progress reports) must equal the flight flown in one call, to the bit.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from hil.scenario import Scenario, idealised
 from hil.sim import simulate
 from hil.sim.simulator import SINK_INTERVAL_S
 from tests.conftest import scenario
@@ -65,10 +68,17 @@ PYTHON_LOOP: dict[str, tuple[list[float], dict[str, list[float]], list[tuple[flo
 }  # fmt: skip
 
 
+def as_the_python_loop_flew(name: str) -> Scenario:
+    """The bundled scenario as it was when the Python loop flew it: without the winch and rotor
+    models, with (19)'s rate feed-forward."""
+    sc = idealised(scenario(name))
+    return replace(sc, attitude=replace(sc.attitude, rate_feedforward=True))
+
+
 @pytest.mark.parametrize("name", list(PYTHON_LOOP))
 def test_compiled_loop_flies_the_python_loops_flight(name: str) -> None:
     final, samples, events = PYTHON_LOOP[name]
-    r = simulate(scenario(name))
+    r = simulate(as_the_python_loop_flew(name))
     assert r.status.value == "COMPLETE"
     assert len(r.columns["t"]) == 1501
     np.testing.assert_allclose(r.final_state, final, rtol=1e-12, atol=1e-12)
@@ -78,7 +88,7 @@ def test_compiled_loop_flies_the_python_loops_flight(name: str) -> None:
     assert [(e.t, e.kind) for e in r.events] == events
 
 
-@pytest.mark.parametrize("name", ["exp2_landing", "sim2_robustness"])
+@pytest.mark.parametrize("name", ["exp2_landing", "exp1_t1", "sim2_robustness"])
 def test_a_flight_in_blocks_is_the_flight_in_one_call(name: str) -> None:
     """With a sink and progress the loop returns to Python every SINK_INTERVAL_S; the chunks
     join into the whole flight's columns and events, bit for bit."""

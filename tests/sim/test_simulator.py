@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hil.scenario.loader import ReleaseSettings
+from hil.scenario.loader import ReleaseSettings, idealised
 from hil.sim import RunStatus, simulate
 from hil.sim.batch import simulate_batch
 from hil.sim.release import release_condition
@@ -70,10 +70,11 @@ def test_no_release_without_the_condition() -> None:
 
 
 def test_slack_cable_ends_the_run() -> None:
-    """Reel-out faster than free fall needs a pushing cable: slack flagged, CABLE_SLACK."""
+    """Reel-out faster than free fall needs a pushing cable: slack flagged, CABLE_SLACK (the
+    idealised winch: the MX-64 model cannot pay out faster than 0.1 m/s and flies it through)."""
     from hil.trajectory import LogCoshTrajectory
 
-    sc = scenario("exp1_t1")
+    sc = idealised(scenario("exp1_t1"))
     fast = LogCoshTrajectory(
         sc.p0, sc.p0 + np.array([0.0, 0.0, 0.0, 0.6]), [1, 1, 1, 3.0], [1, 1, 1, 30.0], [1.2] * 4
     )
