@@ -10,6 +10,7 @@ state), then the emulator, then the router. Ctrl-C does the same.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -239,6 +240,14 @@ def run_bench(
             f"controller {controller!r} not in scenario {scenario.name!r} "
             f"(it has: {', '.join(scenario.controllers)})"
         )
+    if not opts.mocap and scenario.sensor.enabled:  # the emulator's feed: the scenario's model
+        from hil.emulator.plant import MocapOptions
+
+        try:
+            feed = MocapOptions.of_sensor(scenario.sensor, scenario.sim.seed)
+        except ValueError as exc:
+            raise BenchSetupError(f"{scenario_path}: [sensor] on the bench: {exc}") from None
+        opts = dataclasses.replace(opts, mocap=dataclasses.asdict(feed))
     default_log = Path("logs") / f"{scenario.name}_{controller}_bench.mcap"
     log_path = recording_path(opts.out, default_log, force=opts.force)  # before anything flies
     run_dir = Path(tempfile.mkdtemp(prefix=f"hil-bench-{scenario.name}-"))

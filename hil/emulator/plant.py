@@ -72,7 +72,7 @@ from hil.model.state import (
     PAYLOAD_MODE,
 )
 from hil.model.winch import MX64_WINCH
-from hil.scenario.loader import Scenario
+from hil.scenario.loader import Scenario, SensorSettings
 from hil.sim.flight import FlightMonitor, RunStatus, truth_row
 from hil.sim.reference import start_state
 from hil.sim.sensors import frame_delays
@@ -135,6 +135,21 @@ class MocapOptions:
                 "mocap: latency_s + jitter_s + network_latency_s + network_jitter_s must be "
                 f"< 1 s, got {total:g} s"
             )
+
+    @classmethod
+    def of_sensor(cls, sensor: SensorSettings, seed: int) -> MocapOptions:
+        """The feed of a scenario's motion-capture model (its ``[sensor]`` table): rate,
+        latency, noise, lost frames, jitter and the network hop; ``seed`` the scenario's."""
+        return cls(
+            rate_hz=sensor.rate_hz,
+            latency_s=sensor.latency_s,
+            noise_std_m=sensor.noise_std_m,
+            dropout=sensor.dropout,
+            seed=seed,
+            jitter_s=sensor.jitter_s,
+            network_latency_s=sensor.network_latency_s,
+            network_jitter_s=sensor.network_jitter_s,
+        )
 
 
 @dataclass(frozen=True)

@@ -76,6 +76,7 @@ from hil.frames import (
 from hil.model.params import PlantParams, Px4Params
 from hil.model.rotors import RotorParams, real_thrusts
 from hil.model.state import IOMEGA, IQDOT, IQW, OMEGA_BODY, P_QUAD, QUAT_WXYZ, initial_state
+from hil.scenario.loader import ScenarioError, load_scenario
 
 SIM_SYSID, SIM_COMPID = 1, 51  # the simulator's own MAVLink identity (a choice)
 
@@ -517,17 +518,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim", required=True, help="the simulator link, tcp:HOST:PORT")
     p.add_argument("--host", default="127.0.0.1", help="offboard link: UDP address to bind")
     p.add_argument("--port", type=int, default=14580, help="offboard link: UDP port to bind")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="the vehicle the firmware flies: the scenario's plant, [px4] and [rotors] "
+        "(default: the paper's mapping, no rotor model)",
+    )
     args = p.parse_args(argv)
     kind, _, rest = args.sim.partition(":")
     host, _, port = rest.rpartition(":")
     if kind != "tcp" or not host or not port.isdigit():
         print(f"px4_hitl: --sim {args.sim!r}: expected tcp:HOST:PORT", file=sys.stderr)
         return 2
+    vehicle: dict[str, Any] = {}
+    if args.scenario is not None:
+        try:
+            sc = load_scenario(args.scenario)
+        except ScenarioError as exc:
+            print(f"px4_hitl: {exc}", file=sys.stderr)
+            return 2
+        vehicle = {"params": sc.plant, "px4": sc.px4, "rotors": sc.rotors}
     stop = SignalFlag()  # set in a signal handler: no threading.Event
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         autopilot = HitlAutopilot(
-            host, int(port), Px4StandinConfig(host=args.host, port=args.port, heartbeat_hz=2.0)
+            host,
+            int(port),
+            Px4StandinConfig(host=args.host, port=args.port, heartbeat_hz=2.0),
+            **vehicle,
         )
     except OSError as exc:
         print(

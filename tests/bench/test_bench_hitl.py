@@ -48,6 +48,8 @@ def test_exp2_landing_with_a_pixhawk_in_hitl(tmp_path: Path) -> None:
             f"tcp:127.0.0.1:{sim_port}",
             "--port",
             str(offboard_port),
+            "--scenario",  # the firmware's vehicle: its rotors are the plant's
+            "exp2_landing",
         ],
         stdout=log,
         stderr=subprocess.STDOUT,
@@ -70,8 +72,8 @@ def test_exp2_landing_with_a_pixhawk_in_hitl(tmp_path: Path) -> None:
     assert landing["released"] and landing["landed_on_platform"], landing
     m = result["metrics"]
     print({k: m[k] for k in ("e_x_rms", "e_z_max", "e_l_max")}, landing)
-    # within twice the simulator's (e_z max 8.2 mm, e_x RMS 10.5 mm on exp2_landing): the rate
-    # loop runs at the HIL_SENSOR rate (250 Hz) instead of the plant's 1 kHz
-    assert m["e_z_max"] < 0.0164 and m["e_x_rms"] < 0.021
+    # within twice the simulator's (e_z max 40 mm with the rotor model, e_x RMS 10.5 mm on
+    # exp2_landing): the rate loop runs at the HIL_SENSOR rate (250 Hz) instead of the plant's
+    assert m["e_z_max"] < 0.08 and m["e_x_rms"] < 0.021
     assert result["timing"]["latency_p50_ms"] is None  # the setpoints go to the real PX4
     assert autopilot.returncode == 0, output

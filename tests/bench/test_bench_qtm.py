@@ -30,8 +30,8 @@ def test_exp2_landing_with_frames_through_qtm_and_the_mocap_driver(tmp_path: Pat
     landing = result["landing"]
     assert landing["released"] and landing["landed_on_platform"], landing
     m = result["metrics"]
-    # the bench's own numbers with frames on the bus: e_z max ~8 mm, e_x RMS ~11 mm
-    assert m["e_z_max"] < 0.0164 and m["e_x_rms"] < 0.021, m
+    # twice the simulator's (with the rotor model e_z max 40 mm, e_x RMS 10.5 mm)
+    assert m["e_z_max"] < 0.08 and m["e_x_rms"] < 0.021, m
     # every frame went the whole way: the emulator saw the set-points answering them
     timing = result["timing"]
     assert timing["samples"] > 0.95 * 1500, timing  # 15 s at 100 Hz

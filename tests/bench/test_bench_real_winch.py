@@ -49,8 +49,9 @@ def test_exp2_landing_with_a_real_winch_servo(tmp_path: Path) -> None:
     assert landing["released"] and landing["landed_on_platform"], landing
     m = result["metrics"]
     print({k: m[k] for k in ("e_x_rms", "e_z_max", "e_l_max", "e_l_rms")}, landing)
-    # the bench with the emulated servo: e_l max 12-16 mm, e_z max ~8 mm, e_x RMS ~11 mm
-    assert m["e_l_max"] < 0.03 and m["e_z_max"] < 0.0164 and m["e_x_rms"] < 0.021, m
+    # twice the simulator's with the winch and rotor models (e_l max 58 mm, e_z max 40 mm,
+    # e_x RMS 10.5 mm)
+    assert m["e_l_max"] < 0.12 and m["e_z_max"] < 0.08 and m["e_x_rms"] < 0.021, m
 
 
 def test_measured_winch_follows_the_torque_and_holds_without_it() -> None:
