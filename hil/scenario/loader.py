@@ -597,4 +597,3 @@ def idealised(scenario: Scenario) -> Scenario:
     model = replace(scenario.model, winch=replace(scenario.model.winch, enabled=False))
     rotors = replace(scenario.rotors, enabled=False)
     return replace(scenario, plant=plant, model=model, rotors=rotors)
-
