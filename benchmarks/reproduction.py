@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -124,10 +125,11 @@ def main() -> None:
         columns["bench"] = {}
         for name in ("exp1_t1", "exp2_landing"):
             text = Path(load_scenario(name).source_path).read_text()
-            sensor_line = "enabled = false      # the Qualisys model"
-            assert sensor_line in text, f"{name}: its [sensor] line changed"
+            pattern = r"(?m)^\[sensor\]\nenabled = false.*$"
+            on, n = re.subn(pattern, "[sensor]\nenabled = true", text)
+            assert n == 1, f"{name}: its [sensor] table does not start with enabled = false"
             scenario_file = work / f"{name}.toml"
-            scenario_file.write_text(text.replace(sensor_line, "enabled = true"))
+            scenario_file.write_text(on)
             for ctrl in PAPER_TABLE_II if name == "exp1_t1" else ("adaptive",):
                 res = run_bench(
                     scenario_file,
@@ -221,7 +223,11 @@ def main() -> None:
         for kind, paper in PAPER_TABLE_III.items()
         for k, p in zip(TRACK_KEYS[kind][0:2], paper[0:2], strict=True)
     ]
-    adaptive_y = real["adaptive"]["theta_y_max_deg"] / PAPER_TABLE_II["adaptive"][1]
+    adaptive_off = [  # the adaptive controller's Table II entries beyond 30 %, with the models on
+        f"{key.replace('_deg', '')} {real['adaptive'][key] / p:.2f}"
+        for key, p in zip(SWING_KEYS, PAPER_TABLE_II["adaptive"], strict=True)
+        if abs(real["adaptive"][key] / p - 1.0) > OFF_BY
+    ]
     hover = simulate(idealised(base), "adaptive")
     t, f_l = hover.columns["t"], hover.columns["f_l"]
     f_l_std = float(np.std(f_l[t > 12.0]))
@@ -245,17 +251,21 @@ def main() -> None:
         ". The two baselines stay nearly indistinguishable while the paper has LQR",
         "  clearly better. Whether any plausible set of the values the paper does not give brings",
         "  every entry within 30 % is searched by `benchmarks/table2_search.py`.",
-        f"- The adaptive controller's theta_y max: {adaptive_y:.2f} of the paper's (its x and",
-        "  RMS values are within 30 %).",
+        "- The adaptive controller's swing beyond 30 % with the winch and rotor models: "
+        + (", ".join(adaptive_off) or "none")
+        + " of the paper's;",
+        "  the paper's adaptive flight swings alike about x and y, the simulated one more about y",
+        "  (the move is longer in y: 2.2 against 1.8 m).",
         f"- e_l max: {e_l_ideal:.2f} of the paper's on the idealised plant (the cable axis carries",
         f"  only the payload), {e_l_winch:.2f} with the MX-64's reflected inertia (e_l RMS",
         f"  {e_l_rms_winch:.1f}x the paper's).",
-        "- e_z max of the proposed controller: "
+        "- e_z max of the proposed controller, of the paper's: "
         + ", ".join(f"{n} {v:.2f}" for n, v in e_z.items())
-        + " of the paper's. The rotor",
-        "  model is what raises it: the paper's mapping k_f = 0.2 / G_s puts zero thrust at",
-        f"  throttle {u_h - 0.2:.2f}, a real rotor at 0, so a change of f asked for comes out at",
-        f"  0.2 / u_h = {0.2 / u_h:.2f} of it (linear motors, hover calibrated at u_h = {u_h}).",
+        + ".",
+        "  The rotor model is what raises it: the paper's mapping k_f = 0.2 / G_s puts zero",
+        f"  thrust at throttle {u_h - 0.2:.2f}, a real rotor at 0, so a change of f asked for comes",
+        f"  out at 0.2 / u_h = {0.2 / u_h:.2f} of it (linear motors, hover calibrated at u_h =",
+        f"  {u_h}).",
         f"- Tracking e_x, e_y: {min(e_xy):.2f}-{max(e_xy):.2f} of the paper's (max and RMS, every",
         "  column); room air, the vehicle's real drag and the radio are not modelled, and which of",
         "  them the paper's errors come from is not measured.",
