@@ -263,9 +263,9 @@ def main() -> None:
         + ", ".join(f"{n} {v:.2f}" for n, v in e_z.items())
         + ".",
         "  The rotor model is what raises it: the paper's mapping k_f = 0.2 / G_s puts zero",
-        f"  thrust at throttle {u_h - 0.2:.2f}, a real rotor at 0, so a change of f asked for comes",
-        f"  out at 0.2 / u_h = {0.2 / u_h:.2f} of it (linear motors, hover calibrated at u_h =",
-        f"  {u_h}).",
+        f"  thrust at throttle {u_h - 0.2:.2f}, a real rotor at 0, so a change of f asked for",
+        f"  comes out at 0.2 / u_h = {0.2 / u_h:.2f} of it (linear motors, hover calibrated at",
+        f"  u_h = {u_h}).",
         f"- Tracking e_x, e_y: {min(e_xy):.2f}-{max(e_xy):.2f} of the paper's (max and RMS, every",
         "  column); room air, the vehicle's real drag and the radio are not modelled, and which of",
         "  them the paper's errors come from is not measured.",
