@@ -183,7 +183,9 @@ def main() -> None:
             lines.append(f"| {key} | {p:.4f} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "## Outcome, cable-slack events and rotor saturation (plant steps) per flight",
+        "## Outcome, cable-slack events and rotor saturation per flight",
+        "",
+        "(saturated: plant intervals, between ticks, frames and records, with a motor clipped)",
         "",
         "| controller | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),

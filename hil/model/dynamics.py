@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from hil.frames_jit import body_z_axis_world, quat_rate_wxyz
-from hil.model import disturbances
+from hil.model import disturbances, rotors
 from hil.model.params import (
     P_DOMEGA,
     P_DP,
@@ -99,6 +99,7 @@ FLAG_CONTACT_ATTACHED = 16  # the payload hit the ground or the platform while s
 FLAG_QUAD_GROUND = 32  # the quadrotor reached the ground
 FLAG_NONFINITE = 64  # the state is no longer finite
 FLAG_WINCH_LIMIT = 128  # the winch model's current sat at the supply's limit (speed or torque)
+FLAG_ROTOR_SATURATION = 256  # the rotor model's allocation clipped a motor at 0 or full thrust
 
 END_STOP_RATE_EPS = 1e-9  # |l_dot| below this counts as resting on a spool end stop (m/s)
 
@@ -486,6 +487,51 @@ ADVANCE_WORK_ROWS = 7
 _TD_ROW = 6  # work[6, 0:TD_SIZE]: first touchdown of the call; work[6, 8:8+TD_SIZE]: the step's
 
 
+# The rotor model's steps (hil.model.rotors, plain arithmetic), compiled for the plant step.
+_rotor_allocate = njit(cache=True, error_model="numpy")(rotors.allocate)
+_rotor_real_thrusts = njit(cache=True, error_model="numpy")(rotors.real_thrusts)
+_rotor_lag_step = njit(cache=True, error_model="numpy")(rotors.lag_step)
+_rotor_wrench = njit(cache=True, error_model="numpy")(rotors.wrench)
+_rate_pid_step = njit(cache=True, error_model="numpy")(rotors.rate_pid_step)
+rotor_hold = njit(cache=True, error_model="numpy")(rotors.hold)
+
+
+@njit(cache=True, error_model="numpy")
+def rotor_substep(R, omega_flu, h, cmd, work):  # pragma: no cover - compiled
+    """The rotor model before one plant step of h (s), :mod:`hil.model.rotors`: PX4's rate loop
+    (if on) on the held setpoint at the body rates ``omega_flu``, the allocation of the held
+    throttle and torque, the motors' targets; ``cmd[0:4]`` gets the wrench (f, tau FLU) of the
+    motors' present thrusts, held over the step, and the thrusts then lag towards the targets
+    by h. Returns whether a motor saturated. ``work``: rotors.ROTOR_WORK_ROWS x 4 scratch."""
+    T_max = R[rotors.R_TMAX]
+    tau, omega_frd, demand, target, w = work[0], work[1], work[2], work[3], work[4]
+    held = R[rotors.R_HELD : rotors.R_HELD + 3]
+    if R[rotors.R_RATE_ON] > 0.5:
+        omega_frd[0], omega_frd[1], omega_frd[2] = omega_flu[0], -omega_flu[1], -omega_flu[2]
+        _rate_pid_step(
+            held, omega_frd, R[rotors.R_RATE_STATE : rotors.R_RATE_STATE + rotors.RATE_STATE_SIZE],
+            h, R[rotors.R_KP : rotors.R_KP + 3], R[rotors.R_KI : rotors.R_KI + 3],
+            R[rotors.R_KD : rotors.R_KD + 3], R[rotors.R_ILIM : rotors.R_ILIM + 3],
+            R[rotors.R_J : rotors.R_J + 3], tau,
+        )  # fmt: skip
+    else:
+        tau[0], tau[1], tau[2] = held[0], held[1], held[2]
+    saturated = _rotor_allocate(
+        rotors.N_ROTORS * T_max * R[rotors.R_U], tau[0], tau[1], tau[2],
+        R[rotors.R_BINV : rotors.R_BINV + 16].reshape((4, 4)), T_max, demand,
+    )  # fmt: skip
+    _rotor_real_thrusts(demand, T_max, R[rotors.R_CURVE], R[rotors.R_PX4FAC], target)
+    T = R[rotors.R_T : rotors.R_T + 4]
+    if R[rotors.R_SPUN] == 0.0:  # spun up before the flight: the motors start at their target
+        T[:] = target
+        R[rotors.R_SPUN] = 1.0
+    _rotor_wrench(T, R[rotors.R_B : rotors.R_B + 16].reshape((4, 4)), w)
+    cmd[C_F] = w[0]
+    cmd[C_TAU], cmd[C_TAU + 1], cmd[C_TAU + 2] = w[1], -w[2], -w[3]  # FRD -> FLU
+    _rotor_lag_step(T, target, h, R[rotors.R_TAU])
+    return saturated
+
+
 @njit(cache=True, error_model="numpy")
 def advance(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind):  # pragma: no cover - compiled
     """Advance x by n_steps RK4 steps from time t0 under a constant command (zero-order hold).
@@ -502,14 +548,31 @@ def advance(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind):  # pragma: n
 def advance_using(x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind, work):  # pragma: no cover
     """:func:`advance` with the caller's scratch ``work`` (ADVANCE_WORK_ROWS, STATE_SIZE), so
     that a loop calling it allocates nothing; the touchdown info returned is a view into it."""
+    no_rotors = np.zeros(1)  # R[R_ON] = 0
+    return advance_rotors_using(
+        x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind, work, no_rotors, work[0:0]
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def advance_rotors_using(
+    x, cmd, p, env, h, n_steps, t0, impulses, gusts, wind, work, R, rotor_work,
+):  # pragma: no cover - compiled  # fmt: skip
+    """:func:`advance_using` with the rotor model of the rotor vector ``R``
+    (:mod:`hil.model.rotors`; off when ``R[R_ON]`` is 0): before each RK4 step
+    :func:`rotor_substep` writes the motors' wrench into ``cmd`` (f and tau; f_l stays held),
+    and a clipped motor raises FLAG_ROTOR_SATURATION. ``rotor_work``: ROTOR_WORK_ROWS x 4."""
     td = work[_TD_ROW, 0:TD_SIZE]
     td_step = work[_TD_ROW, 8 : 8 + TD_SIZE]
     for i in range(TD_SIZE):
         td[i] = np.nan
         td_step[i] = np.nan
     flags = 0
+    with_rotors = R[rotors.R_ON] > 0.5
     k1, k2, k3, k4, xt, tmp = work[0], work[1], work[2], work[3], work[4], work[5, 0:6]
     for k in range(n_steps):
+        if with_rotors and rotor_substep(R, x[IOMEGA : IOMEGA + 3], h, cmd, rotor_work):
+            flags |= FLAG_ROTOR_SATURATION
         apply_disturbances(env, t0 + k * h, impulses, gusts, wind, E_WIND, E_FQUAD, E_FPAYLOAD)
         fk = _rk4_step(x, cmd, p, env, h, k * h, td_step, k1, k2, k3, k4, xt, tmp)
         if (fk & (FLAG_TOUCHDOWN_PLATFORM | FLAG_TOUCHDOWN_GROUND)) and math.isnan(td[0]):

@@ -47,6 +47,24 @@ from hil.records import record_from_mapping
 
 N_ROTORS = 4
 
+# The rotor vector ``R`` of one flight (:meth:`RotorParams.pack`): its values, then the state the
+# plant step carries (the command held since the last controller tick, the motors' thrusts, the
+# rate loop's state). The simulator's plant step (:func:`hil.model.dynamics.advance_rotors_using`)
+# runs :func:`hil.model.dynamics.rotor_substep` (the functions below, compiled) before each RK4
+# step; the controller tick writes :func:`hold`.
+R_ON, R_TAU, R_CURVE, R_PX4FAC, R_TMAX = 0, 1, 2, 3, 4
+R_UH, R_KF, R_GS = 5, 6, 7  # the paper's mapping u = k_f (f - G_s) + u_h
+R_RATE_ON, R_RATE_K, R_RATE_MAX = 8, 9, 10  # rate loop: on, k_o / fre, PX4's rate limit (rad/s)
+R_KP, R_KI, R_KD, R_ILIM, R_J = 11, 14, 17, 20, 23  # its PID gains per FRD axis (3 each), J
+R_B, R_BINV = 26, 42  # the allocation B and its inverse, 4 x 4 row-major
+R_U = 58  # state: the throttle held
+R_HELD = 59  # the torque demand held (FRD, N m), or the body-rate setpoint with the rate loop (3)
+R_T = 62  # the motors' thrusts (4, N)
+R_RATE_STATE = 66  # the rate loop's state (RATE_STATE_SIZE)
+R_SPUN = 73  # 1 once the motors are spun up (they start at their first target)
+R_SIZE = 74
+ROTOR_WORK_ROWS = 5  # rotor_substep's scratch: 5 x 4
+
 
 class RotorError(ValueError):
     """A rotor value is unknown or out of range; the message names the key and the bound."""
@@ -117,6 +135,26 @@ class RotorParams:
         pos = self.positions_frd()
         km = self.km * np.array([1.0, 1.0, -1.0, -1.0])
         return np.vstack([np.ones(N_ROTORS), -pos[:, 1], pos[:, 0], km])
+
+    def pack(
+        self, G_s: float, u_h: float, k_f: float, rate_k: float, max_rate: float,
+        J: tuple[float, float, float], gains: RateGains | None = None,
+    ) -> np.ndarray:  # fmt: skip
+        """The rotor vector R (layout above) for a vehicle of hover thrust G_s (N) on the paper's
+        mapping (u_h, k_f in 1/N), the rate mapping ``rate = rate_k tau`` clipped to
+        ``max_rate`` (rad/s), inertia J and PX4's rate gains; its state zero."""
+        g = gains or RateGains()
+        R = np.zeros(R_SIZE)
+        R[R_ON], R[R_TAU], R[R_CURVE] = float(self.enabled), self.motor_tau_s, self.thrust_curve
+        R[R_PX4FAC], R[R_TMAX] = self.px4_thrust_model, self.motor_thrust_max(G_s, u_h)
+        R[R_UH], R[R_KF], R[R_GS] = u_h, k_f, G_s
+        R[R_RATE_ON], R[R_RATE_K], R[R_RATE_MAX] = float(self.rate_loop), rate_k, max_rate
+        R[R_KP : R_KP + 3], R[R_KI : R_KI + 3], R[R_KD : R_KD + 3] = g.kp, g.ki, g.kd
+        R[R_ILIM : R_ILIM + 3], R[R_J : R_J + 3] = g.i_limit, J
+        B = self.allocation()
+        R[R_B : R_B + 16] = B.ravel()
+        R[R_BINV : R_BINV + 16] = np.linalg.inv(B).ravel()
+        return R
 
     def motor_thrust_max(self, G_s: float, u_h: float) -> float:
         """T_max (N) of one motor: the real curve holds the vehicle at the hover throttle,
@@ -224,3 +262,17 @@ def wrench(thrust: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
         out[r] = (
             B[r, 0] * thrust[0] + B[r, 1] * thrust[1] + B[r, 2] * thrust[2] + B[r, 3] * thrust[3]
         )
+
+
+def hold(R: np.ndarray, f: float, tau_x: float, tau_y: float, tau_z: float) -> None:
+    """A controller tick's output into the rotor vector: what the PX4 driver sends, the paper's
+    throttle of f (clipped to [0, 1]) and the torque (FLU -> FRD), or with the rate loop its
+    body-rate setpoint ``rate_k tau`` clipped to PX4's limit (:mod:`drivers.px4.mapping`)."""
+    u = R[R_KF] * (f - R[R_GS]) + R[R_UH]
+    R[R_U] = min(max(u, 0.0), 1.0)
+    R[R_HELD], R[R_HELD + 1], R[R_HELD + 2] = tau_x, -tau_y, -tau_z
+    if R[R_RATE_ON] > 0.5:
+        lim = R[R_RATE_MAX]
+        for j in range(3):
+            r = R[R_RATE_K] * R[R_HELD + j]
+            R[R_HELD + j] = min(max(r, -lim), lim)

@@ -37,7 +37,6 @@ from hil.model.state import (
     ESTIMATES_SIZE,
     IL,
     IL_DOT,
-    IOMEGA,
     IP_PAYLOAD,
     IQDOT,
     IQW,
@@ -73,16 +72,8 @@ from hil.sim.sensors import filtered_rate
 C_LATENCY, C_NOISE, C_TAU = 0, 1, 2
 C_PLAT_ON, C_FOLLOW, C_PLAT_X, C_PLAT_Y, C_PLAT_H, C_SIZE_X, C_SIZE_Y = 3, 4, 5, 6, 7, 8, 9
 C_REL_ON, C_DR, C_SWING_DEG, C_SWING_RAD, C_REL_SPEED, C_EARLIEST = 10, 11, 12, 13, 14, 15
-# the rotor model (hil.model.rotors): on, motor time constant, the motors' and PX4's thrust
-# curves, T_max, the paper's mapping (u_h, k_f, G_s), the allocation B and its inverse (4 x 4
-# each, row-major), the rate loop (on, k_o / fre, PX4's rate limit, its PID gains and J)
-C_ROT_ON, C_ROT_TAU, C_ROT_CURVE, C_ROT_PX4FAC, C_ROT_TMAX = 16, 17, 18, 19, 20
-C_ROT_UH, C_ROT_KF, C_ROT_GS = 21, 22, 23
-C_ROT_B = 24
-C_ROT_BINV = C_ROT_B + 16
-C_RATE_ON, C_RATE_K, C_RATE_MAX = 56, 57, 58
-C_RATE_KP, C_RATE_KI, C_RATE_KD, C_RATE_ILIM, C_RATE_J = 59, 62, 65, 68, 71
-C_SIZE = 74
+C_ROT = 16  # the rotor vector (hil.model.rotors.R_*) the flight starts with
+C_SIZE = C_ROT + rotors.R_SIZE
 
 # The recorded row: t, the truth (state and tension), control output, estimates, the last
 # motion-capture frame taken, the platform.
@@ -127,63 +118,12 @@ LF_LAST_PAY = 16  # payload marker of the last frame delivered (3)
 LF_CMD = 19  # the plant command held (COMMAND_SIZE)
 LF_PLAT_TICK = LF_CMD + COMMAND_SIZE  # the platform's position at the last tick (3)
 LF_OUT = LF_PLAT_TICK + 3  # the last control output (laws.O_SIZE)
-LF_ROT_T = LF_OUT + laws.O_SIZE  # the rotor model's motor thrusts (4, N)
-LF_ROT_U = LF_ROT_T + 4  # the throttle held (the paper's mapping of f)
-LF_ROT_TAU = LF_ROT_U + 1  # the torque demand held (FRD), or the rate setpoint with a rate loop
-LF_ROT_RATE = LF_ROT_TAU + 3  # the rate loop's state (rotors.RATE_STATE_SIZE)
-LF_ROT_SPUN = LF_ROT_RATE + rotors.RATE_STATE_SIZE  # 1 once the motors are spun up
-LF_SIZE = LF_ROT_SPUN + 1
+LF_ROT = LF_OUT + laws.O_SIZE  # the rotor vector as the flight has got it (rotors.R_SIZE)
+LF_SIZE = LF_ROT + rotors.R_SIZE
 
 
 # The sensor model's rate filter step (hil.sim.sensors.filtered_rate), compiled for the kernel.
 filtered_rate_compiled = numba.njit(cache=True, error_model="numpy")(filtered_rate)
-# The rotor model's steps (hil.model.rotors), compiled for the kernel.
-_rotor_allocate = numba.njit(cache=True, error_model="numpy")(rotors.allocate)
-_rotor_real_thrusts = numba.njit(cache=True, error_model="numpy")(rotors.real_thrusts)
-_rotor_lag_step = numba.njit(cache=True, error_model="numpy")(rotors.lag_step)
-_rotor_wrench = numba.njit(cache=True, error_model="numpy")(rotors.wrench)
-_rate_pid_step = numba.njit(cache=True, error_model="numpy")(rotors.rate_pid_step)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _rotor_step(x, cmd, cfg, LF, h, evlog, LI, counts, t):  # pragma: no cover - compiled
-    """The rotor model over one plant step (:mod:`hil.model.rotors`): PX4's rate loop (if on)
-    on the held setpoint, the allocation of the held throttle and torque, the motors' targets;
-    ``cmd`` gets the wrench of the motors' present thrusts (held over the step), which then lag
-    towards the targets (the caller steps the plant in between: see :func:`fly`)."""
-    T_max = cfg[C_ROT_TMAX]
-    held = LF[LF_ROT_TAU : LF_ROT_TAU + 3]
-    tau = np.empty(3)
-    if cfg[C_RATE_ON] > 0.5:
-        omega_frd = np.empty(3)
-        omega_frd[0], omega_frd[1], omega_frd[2] = x[IOMEGA], -x[IOMEGA + 1], -x[IOMEGA + 2]
-        _rate_pid_step(
-            held, omega_frd, LF[LF_ROT_RATE : LF_ROT_RATE + rotors.RATE_STATE_SIZE], h,
-            cfg[C_RATE_KP : C_RATE_KP + 3], cfg[C_RATE_KI : C_RATE_KI + 3],
-            cfg[C_RATE_KD : C_RATE_KD + 3], cfg[C_RATE_ILIM : C_RATE_ILIM + 3],
-            cfg[C_RATE_J : C_RATE_J + 3], tau,
-        )  # fmt: skip
-    else:
-        tau[:] = held
-    demand = np.empty(4)
-    u = LF[LF_ROT_U]
-    saturated = _rotor_allocate(
-        4.0 * T_max * u, tau[0], tau[1], tau[2],
-        cfg[C_ROT_BINV : C_ROT_BINV + 16].reshape((4, 4)), T_max, demand,
-    )  # fmt: skip
-    if saturated:  # an event the first time, then a count per plant step
-        _log(evlog, LI, counts, True, K_ROTSAT, t, u)
-    target = np.empty(4)
-    _rotor_real_thrusts(demand, T_max, cfg[C_ROT_CURVE], cfg[C_ROT_PX4FAC], target)
-    T = LF[LF_ROT_T : LF_ROT_T + 4]
-    if LF[LF_ROT_SPUN] == 0.0:  # spun up before the flight: the motors start at their target
-        T[:] = target
-        LF[LF_ROT_SPUN] = 1.0
-    w = np.empty(4)
-    _rotor_wrench(T, cfg[C_ROT_B : C_ROT_B + 16].reshape((4, 4)), w)
-    cmd[CMD_F] = w[0]
-    cmd[CMD_TAU], cmd[CMD_TAU + 1], cmd[CMD_TAU + 2] = w[1], -w[2], -w[3]  # FRD -> FLU
-    _rotor_lag_step(T, target, h, cfg[C_ROT_TAU])
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -271,13 +211,17 @@ def fly(
     cmd = LF[LF_CMD : LF_CMD + COMMAND_SIZE]
     plat_tick = LF[LF_PLAT_TICK : LF_PLAT_TICK + 3]
     out = LF[LF_OUT : LF_OUT + laws.O_SIZE]
-    rot_on = cfg[C_ROT_ON] > 0.5
+    R = LF[LF_ROT : LF_ROT + rotors.R_SIZE]
+    rot_on = R[rotors.R_ON] > 0.5
+    rot_work = np.empty((rotors.ROTOR_WORK_ROWS, 4))
     if LI[LI_STARTED] == 0:
         LI[:] = 0
         LF[:] = 0.0
         LF[LF_SLACK_SINCE] = np.nan
         LF[LF_TENSION] = np.nan
         last_pay[:] = np.nan
+        R[:] = cfg[C_ROT : C_ROT + rotors.R_SIZE]
+        rot_on = R[rotors.R_ON] > 0.5
         LI[LI_STARTED] = 1
     step = LI[LI_STEP]
     tick = LI[LI_TICK]
@@ -383,18 +327,8 @@ def fly(
             laws.control_step(y, ref, G, S, out)
             for j in range(COMMAND_SIZE):
                 cmd[j] = out[j]
-            if rot_on:
-                # what the PX4 driver sends: the paper's throttle of f, and the torque (FLU ->
-                # FRD) or, with the rate loop, its body-rate setpoint (drivers.px4.mapping)
-                u = cfg[C_ROT_KF] * (out[CMD_F] - cfg[C_ROT_GS]) + cfg[C_ROT_UH]
-                LF[LF_ROT_U] = min(max(u, 0.0), 1.0)
-                LF[LF_ROT_TAU] = out[CMD_TAU]
-                LF[LF_ROT_TAU + 1] = -out[CMD_TAU + 1]
-                LF[LF_ROT_TAU + 2] = -out[CMD_TAU + 2]
-                if cfg[C_RATE_ON] > 0.5:
-                    for j in range(3):
-                        r = cfg[C_RATE_K] * LF[LF_ROT_TAU + j]
-                        LF[LF_ROT_TAU + j] = min(max(r, -cfg[C_RATE_MAX]), cfg[C_RATE_MAX])
+            if rot_on:  # what the PX4 driver sends of it (hil.model.rotors.hold)
+                dyn.rotor_hold(R, out[CMD_F], out[CMD_TAU], out[CMD_TAU + 1], out[CMD_TAU + 2])
             for j in range(3):
                 env[dyn.E_PLAT + j] = pf[j]
             env[dyn.E_PLAT_V] = pf[IV_PLATFORM] if plat_on else 0.0
@@ -426,15 +360,12 @@ def fly(
         )
         if sensor:
             nxt = min(nxt, (step // spf + 1) * spf)
-        if rot_on:  # the motors' thrust changes every plant step: held over one, then lagged
-            nxt = step + 1
-            _rotor_step(x, cmd, cfg, LF, h, evlog, LI, counts, t)
         # the plant step moves the platform from its position at the start of each call: a call
         # that starts between ticks (a motion-capture frame) starts where it has got to
         for j in range(2):
             env[dyn.E_PLAT + j] = plat_tick[j] + env[dyn.E_PLAT_V + j] * (t - t_tick)
-        flags, tension, td = dyn.advance_using(
-            x, cmd, P, env, h, nxt - step, t, impulses, gusts, wind, work
+        flags, tension, td = dyn.advance_rotors_using(
+            x, cmd, P, env, h, nxt - step, t, impulses, gusts, wind, work, R, rot_work
         )
         step = nxt
         t = step * h
@@ -443,6 +374,8 @@ def fly(
         if flags & (dyn.FLAG_TOUCHDOWN_PLATFORM | dyn.FLAG_TOUCHDOWN_GROUND):
             kind = K_TDP if flags & dyn.FLAG_TOUCHDOWN_PLATFORM else K_TDG
             _log(evlog, LI, counts, first_only, kind, t, td[0], td[1], td[2], td[3], td[4])
+        if flags & dyn.FLAG_ROTOR_SATURATION:  # an event the first time, then a count per interval
+            _log(evlog, LI, counts, True, K_ROTSAT, t, R[rotors.R_U])
         if flags & dyn.FLAG_WINCH_LIMIT:
             # an event the first time, then a count per interval that reached it
             _log(evlog, LI, counts, True, K_WINCH, t, x[IL_DOT])
@@ -519,21 +452,15 @@ def flight_config(sc: Scenario) -> np.ndarray:
     c[C_REL_ON], c[C_DR] = float(rl.enabled), rl.d_r
     c[C_SWING_DEG], c[C_SWING_RAD] = rl.max_swing_deg, math.radians(rl.max_swing_deg)
     c[C_REL_SPEED], c[C_EARLIEST] = rl.max_relative_speed, rl.earliest_s
-    ro = sc.rotors
     mapping = Px4Mapping.from_params(sc.plant, sc.px4)  # the PX4 driver's
-    c[C_ROT_ON], c[C_ROT_TAU], c[C_ROT_CURVE] = float(ro.enabled), ro.motor_tau_s, ro.thrust_curve
-    c[C_ROT_PX4FAC] = ro.px4_thrust_model
-    c[C_ROT_TMAX] = ro.motor_thrust_max(mapping.G_s, mapping.u_h)
-    c[C_ROT_UH], c[C_ROT_KF], c[C_ROT_GS] = mapping.u_h, mapping.k_f, mapping.G_s
-    B = ro.allocation()
-    c[C_ROT_B : C_ROT_B + 16] = B.ravel()
-    c[C_ROT_BINV : C_ROT_BINV + 16] = np.linalg.inv(B).ravel()
-    gains = rotors.RateGains()
-    c[C_RATE_ON], c[C_RATE_K] = float(ro.rate_loop), mapping.k_o / mapping.fre
-    c[C_RATE_MAX] = mapping.max_rate
-    c[C_RATE_KP : C_RATE_KP + 3], c[C_RATE_KI : C_RATE_KI + 3] = gains.kp, gains.ki
-    c[C_RATE_KD : C_RATE_KD + 3], c[C_RATE_ILIM : C_RATE_ILIM + 3] = gains.kd, gains.i_limit
-    c[C_RATE_J : C_RATE_J + 3] = sc.plant.J
+    c[C_ROT : C_ROT + rotors.R_SIZE] = sc.rotors.pack(
+        mapping.G_s,
+        mapping.u_h,
+        mapping.k_f,
+        mapping.k_o / mapping.fre,
+        mapping.max_rate,
+        sc.plant.J,
+    )
     return c
 
 

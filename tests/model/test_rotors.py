@@ -192,6 +192,6 @@ def test_the_rate_loop_carries_the_baselines_that_raw_torques_saturate() -> None
 
     raw_torque = simulate(quadratic(False), "lqr")
     assert raw_torque.status is RunStatus.LIMIT and raw_torque.t_end < 1.0
-    assert raw_torque.counts["rotor_saturation"] > 100
+    assert raw_torque.counts["rotor_saturation"] > 20  # plant intervals with a motor clipped
     through_rates = simulate(quadratic(True), "lqr")
     assert through_rates.status is RunStatus.COMPLETE

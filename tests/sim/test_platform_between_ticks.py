@@ -23,7 +23,7 @@ def test_each_integration_call_starts_with_the_platform_where_it_is(
         sc, sensor=dataclasses.replace(sc.sensor, enabled=True), duration_s=4.0
     )
     calls: list[tuple[float, np.ndarray]] = []
-    advance = dyn.advance_using
+    advance = dyn.advance_rotors_using
 
     def recording_advance(x, cmd, p, env, h, n, t0, *rest):
         calls.append((float(t0), env[dyn.E_PLAT : dyn.E_PLAT + 2].copy()))
@@ -31,7 +31,7 @@ def test_each_integration_call_starts_with_the_platform_where_it_is(
 
     # the flight loop's Python form, which calls the plant through the patched module attribute
     monkeypatch.setattr(kernel, "fly", kernel.fly.py_func)
-    monkeypatch.setattr(dyn, "advance_using", recording_advance)
+    monkeypatch.setattr(dyn, "advance_rotors_using", recording_advance)
     simulate(sc)
     between = [(t, xy) for t, xy in calls if round(t * 1000) % 10]  # calls at frames only
     assert len(between) > 300
