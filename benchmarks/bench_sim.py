@@ -103,30 +103,35 @@ def main() -> None:
 
     import numba
 
-    from hil.scenario import load_scenario
+    from hil.scenario import idealised, load_scenario
     from hil.sim import simulate
     from hil.sim.batch import simulate_batch
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     sc = load_scenario("exp1_t1")
-    simulate(sc)  # compile / load the cache
-    walls, cpus = [], []
-    for _ in range(args.repeat):
-        t0, c0 = time.perf_counter(), time.thread_time()
-        simulate(sc)
-        cpus.append(time.thread_time() - c0)
-        walls.append(time.perf_counter() - t0)
     n_steps = round(sc.duration_s * sc.sim.plant_hz)
-    best, med = min(walls), statistics.median(walls)
-    print(f"exp1_t1 single flight ({sc.duration_s:g} s simulated, 1 kHz plant, 100 Hz control):")
-    print(
-        f"  wall best {best * 1e3:.1f} ms (median {med * 1e3:.1f})  ->  "
-        f"{sc.duration_s / best:.0f}x real time (median {sc.duration_s / med:.0f}x), one core"
-    )
-    print(
-        f"  cpu best {min(cpus) * 1e3:.1f} ms  ->  {sc.duration_s / min(cpus):.0f}x real time; "
-        f"{min(cpus) / n_steps * 1e9:.0f} ns per plant step, the controller and recording included"
-    )
+    for label, flown in (("as bundled: winch and rotor models", sc), ("--ideal", idealised(sc))):
+        simulate(flown)  # compile / load the cache
+        walls, cpus = [], []
+        for _ in range(args.repeat):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            simulate(flown)
+            cpus.append(time.thread_time() - c0)
+            walls.append(time.perf_counter() - t0)
+        best, med = min(walls), statistics.median(walls)
+        print(
+            f"exp1_t1 single flight, {label} ({sc.duration_s:g} s simulated, 1 kHz plant, "
+            "100 Hz control):"
+        )
+        print(
+            f"  wall best {best * 1e3:.1f} ms (median {med * 1e3:.1f})  ->  "
+            f"{sc.duration_s / best:.0f}x real time (median {sc.duration_s / med:.0f}x), one core"
+        )
+        print(
+            f"  cpu best {min(cpus) * 1e3:.1f} ms  ->  {sc.duration_s / min(cpus):.0f}x real "
+            f"time; {min(cpus) / n_steps * 1e9:.0f} ns per plant step, the controller and "
+            "recording included"
+        )
 
     rng = np.random.default_rng(0)
     plants = [
