@@ -118,6 +118,12 @@ class Lockstep:
         """10 ms of bus time: clock, emulator step + mocap (or the frozen last frame again),
         and (if ``send``) one driver cycle whose Twist the emulator has before the next tick."""
         self.emu_bus.advance_clock(self.t)
+        # the first clock sample after the driver's bus subscribed can find no route yet, as
+        # the first frame can (below; a CI run under load lost one): send it again until seen
+        for _ in range(10):
+            if until(lambda: self.drv_bus.now_ns() == self.t, 0.5):
+                break
+            self.emu_bus.advance_clock(self.t)
         if freeze:
             self.emu_bus.publish(keys.MOCAP_PLATFORM, self.last_pose)
         else:

@@ -76,7 +76,14 @@ def test_appended_in_pieces_reads_back_as_the_whole(tmp_path: Path) -> None:
     assert a.salvage.complete and b.salvage.complete
     assert a.frame.equals(b.frame)
     assert np.array_equal(a.frame["x"].to_numpy(), result.columns["x"])
-    assert a.events == b.events == sorted(result.events, key=lambda e: e.t)
+    assert a.events == b.events
+
+    def to_the_ns(events: list[Event]) -> list[tuple[int, str, str, tuple[float, ...]]]:
+        """An event as the file holds it: its time to the nanosecond (4.8100000000000005 s,
+        the flight's 481st tick, reads back as 4.81 s)."""
+        return [(round(e.t * 1e9), e.kind, e.detail, tuple(e.values)) for e in events]
+
+    assert to_the_ns(a.events) == to_the_ns(sorted(result.events, key=lambda e: e.t))
     assert a.metadata == b.metadata
     assert b.metadata["status"] == result.status.value == "COMPLETE"
     assert b.metadata["reason"] == result.reason
