@@ -1,6 +1,6 @@
 """What a user waits for at the command line: whole-process wall time of ``hil --help``,
 ``hil sim exp1_t1`` (warm: the numba cache loaded), ``hil analyze`` of PX4's 4 MB sample ULog
-and the first ``hil sim`` (compiling, with an empty numba cache), against issue 15's targets,
+the first ``hil sim`` and ``hil warm-up`` (compiling, with an empty numba cache), against issue 15's targets,
 with the interpreter's own floor and the imports no command can avoid beside them.
 
 Run: .venv/bin/python benchmarks/bench_startup.py [--repeat N] [--ulog FILE] [--no-first-run]
@@ -22,6 +22,9 @@ REPO = Path(__file__).resolve().parents[1]
 SAMPLE_ULOG = REPO.parent / "shared" / "data" / "real" / "px4_pyulog_sample.ulg"
 _SCRIPT = Path(sys.executable).with_name("hil")  # the console script pip installed
 HIL = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "hil.cli"]
+# The commands run as a user's shell runs them: Python caching its bytecode (a machine that sets
+# PYTHONDONTWRITEBYTECODE recompiles every module of the project on every start, ~0.1 s).
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
 def wall_times(argv: list[str], repeat: int, env: dict[str, str] | None = None) -> list[float]:
@@ -29,7 +32,9 @@ def wall_times(argv: list[str], repeat: int, env: dict[str, str] | None = None) 
     times = []
     for _ in range(repeat):
         started = time.perf_counter()
-        proc = subprocess.run(argv, capture_output=True, text=True, env=env, check=False)
+        proc = subprocess.run(
+            argv, capture_output=True, text=True, env=env or CHILD_ENV, check=False
+        )
         times.append(time.perf_counter() - started)
         if proc.returncode != 0:
             raise SystemExit(f"{' '.join(argv)} exited {proc.returncode}: {proc.stderr.strip()}")
@@ -53,7 +58,7 @@ def main() -> None:
     out = Path(tempfile.mkdtemp()) / "startup.mcap"
     sim = [*HIL, "sim", "exp1_t1", "--out", str(out), "--force"]
     wall_times(sim, 1)  # the numba cache filled
-    print(f"whole-process wall time, {n} runs each, on {os.cpu_count()} cores")
+    print(f"whole-process wall time, {n} runs each, on {os.cpu_count()} cores, bytecode cached")
     row("python -c pass (the floor)", wall_times([sys.executable, "-c", "pass"], n), None)
     row(
         "import numpy, polars (the floor)",
@@ -85,8 +90,11 @@ def main() -> None:
         print(f"hil analyze ULog: skipped ({args.ulog} not present)")
     if not args.no_first_run:
         with tempfile.TemporaryDirectory() as cache:  # an empty numba cache: what install leaves
-            env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+            env = {**CHILD_ENV, "NUMBA_CACHE_DIR": cache}
             row("first hil sim (compiling)", wall_times(sim, 1, env), 3.0)
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**CHILD_ENV, "NUMBA_CACHE_DIR": cache}
+            row("hil warm-up (empty cache)", wall_times([*HIL, "warm-up"], 1, env), None)
 
 
 if __name__ == "__main__":

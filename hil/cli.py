@@ -527,8 +527,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = "--debug" in words  # anywhere on the line, before or after the subcommand
     args = parser.parse_args([w for w in words if w != "--debug"])
     args.debug = args.debug or debug
-    try:
-        return int(args.func(args))
+    from hil import pystack
+
+    try:  # numba may compile under any command: out of reach of CPython's chunk thrashing
+        return int(pystack.call_in_roomy_chunk(args.func, args))
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -39,6 +39,7 @@ from collections.abc import Callable
 import numpy as np
 
 from drivers.dynamixel.spec import FACTORY_BAUD_RATE
+from hil import pystack
 from hil.bench.common import (
     COMMAND_TIMEOUT_S,
     MOCAP_ABORT_S,
@@ -352,8 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         # the router has little to load; the others take SCHED_FIFO once loaded (enter_realtime)
         now = args.role == "router"
         log(args.role, f"scheduler: {set_realtime_priority(args.role, now=now)}")
-    try:
-        return RUNNERS[args.role](args, stop)
+    try:  # the emulator compiles its plant step on an empty numba cache (hil.pystack)
+        return pystack.call_in_roomy_chunk(RUNNERS[args.role], args, stop)
     except Exception as exc:
         print(f"hil bench {args.role}: {type(exc).__name__}: {exc}", file=sys.stderr)
         if os.environ.get("HIL_DEBUG"):

@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from hil import pystack
+
 
 def _plant_step() -> None:
     """The emulator's plant step: one RK4 step with the winch force given (hil.emulator.plant)."""
@@ -75,7 +77,7 @@ def warm_up(progress: Callable[[str, float], None] | None = None) -> list[tuple[
     done = []
     for what, step in STEPS:
         t0 = time.perf_counter()
-        step()
+        pystack.call_in_roomy_chunk(step)  # compile times as from any caller (hil.pystack)
         took = time.perf_counter() - t0
         done.append((what, took))
         if progress is not None:
