@@ -1,7 +1,7 @@
 """What a user waits for at the command line: whole-process wall time of ``hil --help``,
-``hil sim exp1_t1`` (warm: the numba cache loaded), ``hil analyze`` of PX4's 4 MB sample ULog
-the first ``hil sim`` and ``hil warm-up`` (compiling, with an empty numba cache), against issue 15's targets,
-with the interpreter's own floor and the imports no command can avoid beside them.
+``hil sim exp1_t1`` (warm: the numba cache loaded), ``hil analyze`` of PX4's 4 MB sample ULog,
+the first ``hil sim`` and ``hil warm-up`` (compiling, with an empty numba cache), against issue
+15's targets, with the interpreter's own floor and the imports no command can avoid beside them.
 
 Run: .venv/bin/python benchmarks/bench_startup.py [--repeat N] [--ulog FILE] [--no-first-run]
 The ULog defaults to ../shared/data/real/px4_pyulog_sample.ulg (skipped when absent).
