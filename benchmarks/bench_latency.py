@@ -1,12 +1,15 @@
 """Bench timing in real time: exp2_landing over the bus for 60 s (the landing, then hover).
 
 Run: .venv/bin/python benchmarks/bench_latency.py [--duration 60] [--no-rt] [--tls | --compare]
+     [--runs N]
 Prints the latency from the emulator's publication of a mocap frame to the PX4 setpoint that
 answers it arriving back in the emulator (p50, p99, max, over every frame), the share of 1 kHz
 plant steps that started more than one period late, the plant step's cost, and the scheduler
 the processes ran with. Targets (issue): p99 <= 2 ms, deadline misses <= 0.1 %.
 ``--tls`` flies on the secured bus (mTLS with a throw-away bench CA, the roles' ACL, signed
-MAVLink); ``--compare`` flies plain, then secured, and prints the cost of TLS.
+MAVLink); ``--compare`` flies plain, then secured, and prints the cost of TLS. ``--runs N``
+flies N times and counts the runs that meet both targets (the issue asks for 8 of 10), then
+prints the machine's own floor beside them (``bench_machine_floor.py``, 20 s per case).
 """
 
 from __future__ import annotations
@@ -14,8 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
+
+P99_TARGET_MS = 2.0
+LATE_TARGET = 0.001  # share of plant steps more than one period late
 
 
 def main() -> None:
@@ -27,7 +35,11 @@ def main() -> None:
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--tls", action="store_true", help="the secured bus (mTLS, ACL, signing)")
     mode.add_argument("--compare", action="store_true", help="plain, then secured")
+    parser.add_argument("--runs", type=int, default=1, help="flights, counted against the targets")
     args = parser.parse_args()
+    if args.runs > 1:
+        repeated(args)
+        return
     runs = [False, True] if args.compare else [args.tls]
     results = [fly(args, secured) for secured in runs]
     if args.compare and all(r for r in results):
@@ -37,6 +49,39 @@ def main() -> None:
             f"p50 {tls['latency_p50_ms'] - plain['latency_p50_ms']:+.2f} ms, "
             f"p99 {tls['latency_p99_ms'] - plain['latency_p99_ms']:+.2f} ms"
         )
+
+
+def repeated(args: argparse.Namespace) -> None:
+    """``--runs``: each flight's p99 and late share, the runs meeting both targets, the floor."""
+    rows = []
+    for k in range(args.runs):
+        print(f"run {k + 1} of {args.runs}", flush=True)
+        rows.append(fly(args, args.tls))
+    print(
+        f"\n{args.runs} runs of {args.duration:g} s"
+        f" (p99 target <= {P99_TARGET_MS} ms, late <= 0.1 %):"
+    )
+    met = 0
+    for k, r in enumerate(rows, 1):
+        if not r:
+            print(f"  run {k}: no timing")
+            continue
+        ok = r["latency_p99_ms"] <= P99_TARGET_MS and r["deadline_miss_ratio"] <= LATE_TARGET
+        met += ok
+        print(
+            f"  run {k}: p99 {r['latency_p99_ms']:.2f} ms, late {r['deadline_miss_ratio']:.3%}"
+            f"{'  meets both' if ok else ''}"
+        )
+    p99s = sorted(r["latency_p99_ms"] for r in rows if r)
+    lates = sorted(r["deadline_miss_ratio"] for r in rows if r)
+    if p99s:
+        print(
+            f"  p99 {p99s[0]:.2f}-{p99s[-1]:.2f} ms, late {lates[0]:.3%}-{lates[-1]:.3%};"
+            f" runs meeting both targets: {met} of {args.runs} (target: 8 of 10)"
+        )
+    print("the machine's floor (bench_machine_floor.py --seconds 20):", flush=True)
+    floor = Path(__file__).with_name("bench_machine_floor.py")
+    subprocess.run([sys.executable, str(floor), "--seconds", "20"], check=False)
 
 
 def fly(args: argparse.Namespace, secured: bool) -> dict[str, float]:
