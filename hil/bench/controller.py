@@ -31,6 +31,7 @@ from hil.frames import body_rate_between, q_from_markers
 from hil.model.state import ITHX, ITHY, MEASUREMENT, P_QUAD, R_ALPHA, THETA
 from hil.scenario.loader import Scenario
 from hil.sim.flight import DIVERGENCE_ERROR_M, SWING_LIMIT_RAD
+from hil.sim.reference import ReferenceTable
 from hil.sim.release import release_condition
 from hil.sim.sensors import RateFilter
 from hil.sim.simulator import make_controller
@@ -56,6 +57,9 @@ class BenchController:
         self.ctrl = make_controller(scenario, controller)
         self.q_filter = RateFilter(scenario.sensor.rate_filter_s, 6)  # q from the markers
         self.period_ns = round(NS_PER_S / scenario.sim.control_hz)
+        # every tick's time is on the plant's step grid (the emulator's stamps)
+        step_ns = round(NS_PER_S / scenario.sim.plant_hz)
+        self.refs = ReferenceTable(scenario.trajectory, step_ns, scenario.duration_s)
         self.t0_ns: int | None = None  # from the emulator's flight_start event
         self.state = "inactive"
         self.finished = False
@@ -93,7 +97,7 @@ class BenchController:
         from hil.sim.reference import start_state
 
         x = start_state(self.scenario)
-        self.ctrl.update(x[MEASUREMENT].copy(), self._reference(0.0))
+        self.ctrl.update(x[MEASUREMENT].copy(), self.refs.at(0))
         self.ctrl.reset()
 
     def start(self) -> None:
@@ -170,11 +174,12 @@ class BenchController:
         started = time.perf_counter_ns()
         if not self.lockstep:  # bus time is the wall clock: the frame's age on arrival
             self.frame_age_ns.append(time.time_ns() - t_ns)
+        ref = self.refs.at(t_ns - self.t0_ns)
         if frame is not None and "quadrotor" in frame and "payload" in frame:
             self.frames_used += 1
-            out = self._control(t, frame)
+            out = self._control(t, frame, ref)
         else:
-            out = self._without_frame(t)
+            out = self._without_frame(t, ref)
         if out is None:
             return
         self._publish(t_ns, t, out)
@@ -187,7 +192,7 @@ class BenchController:
                 platform = msgs.pose_of(latest.msg) if latest is not None else None
             self._release_logic(t_f, y, p_pay, platform)
 
-    def _control(self, t: float, frame: dict[str, Any]) -> np.ndarray | None:
+    def _control(self, t: float, frame: dict[str, Any], ref: np.ndarray) -> np.ndarray | None:
         p_quad, q_wxyz = frame["quadrotor"]
         p_pay, _ = frame["payload"]
         if self._last_frame_t is not None and t - self._last_frame_t >= MOCAP_HOLD_S:
@@ -206,7 +211,6 @@ class BenchController:
         self._last_frame_mono = time.monotonic()
         assert self.q_filter.value is not None
         y = np.concatenate([self.q_filter.value, self.q_filter.rate, q_wxyz, omega])
-        ref = self._reference(t)
         self._last_ref = ref
         if not self.released:
             swing = max(abs(y[ITHX]), abs(y[ITHY]))
@@ -221,8 +225,9 @@ class BenchController:
         self._pending_release = (t, y, p_pay, frame.get("platform"))  # after the commands
         return out
 
-    def _without_frame(self, t: float) -> np.ndarray | None:
-        self._last_ref = self._reference(t)
+    def _without_frame(self, t: float, ref: np.ndarray) -> np.ndarray | None:
+        """The command at ``t`` without a frame (``ref``: the reference at ``t``)."""
+        self._last_ref = ref
         gap = t if self._last_frame_t is None else t - self._last_frame_t
         if gap < MOCAP_HOLD_S:
             return self._out.copy()  # a dropped frame: hold the last command
@@ -235,10 +240,6 @@ class BenchController:
             return self._hover.copy()
         self.abort(f"no motion capture for {gap:.2f} s")
         return None
-
-    def _reference(self, t: float) -> np.ndarray:
-        s = self.scenario.trajectory.sample(np.array([t]))
-        return np.concatenate([s.pos[0], s.vel[0], s.acc[0]])
 
     def _release_logic(
         self, t: float, y: np.ndarray, p_pay: np.ndarray, platform: tuple[np.ndarray, Any] | None
@@ -335,7 +336,8 @@ class BenchController:
         gap = time.monotonic() - self._last_frame_mono
         if gap >= MOCAP_HOLD_S:
             t_ns = self.bus.now_ns()
-            out = self._without_frame(self._last_frame_t + gap)
+            t = self._last_frame_t + gap
+            out = self._without_frame(t, self.refs.at(round(t * NS_PER_S)))
             if out is not None:
                 self._publish(t_ns, (t_ns - self.t0_ns) / NS_PER_S, out)
 

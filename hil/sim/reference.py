@@ -16,6 +16,35 @@ def reference_rows(traj: object, t: np.ndarray) -> np.ndarray:
     return np.hstack([s.pos, s.vel, s.acc])
 
 
+NS_PER_S = 1_000_000_000
+
+
+class ReferenceTable:
+    """:func:`reference_rows` of a trajectory at every time ``k * step_ns`` of a flight,
+    computed at once.
+
+    The bench's controller and platform driver ask for the reference at every tick, at bus
+    times on the plant's step grid (the emulator stamps its frames and its clock t0 + k h). One
+    vectorised sample of the whole flight (60 s at 1 kHz: ~10 ms) replaces a sample of one
+    time per tick (~150 us, almost all numpy's per-call overhead), with the same bits (time
+    ``dt_ns / 1e9`` either way; ``tests/sim/test_reference_table.py``). A time off the grid or
+    beyond the flight is sampled as asked.
+    """
+
+    def __init__(self, traj: object, step_ns: int, duration_s: float) -> None:
+        self.traj = traj
+        self.step_ns = int(step_ns)
+        n = round(duration_s * NS_PER_S) // self.step_ns + 2  # the last step, and one more
+        self.rows = reference_rows(traj, (np.arange(n, dtype=np.int64) * self.step_ns) / NS_PER_S)
+
+    def at(self, dt_ns: int) -> np.ndarray:
+        """The row at ``dt_ns`` ns after t = 0 (time ``dt_ns / 1e9`` s), the caller's own copy."""
+        k, off = divmod(int(dt_ns), self.step_ns)
+        if off == 0 and 0 <= k < self.rows.shape[0]:
+            return self.rows[k].copy()
+        return reference_rows(self.traj, np.array([dt_ns / NS_PER_S]))[0]
+
+
 def platform_state(scenario: Scenario, t: float, ref_row: np.ndarray) -> np.ndarray:
     """[x_m, y_m, z_m, x_m_dot, y_m_dot] of the platform at time t (NaN without a platform)."""
     pf = scenario.platform
