@@ -59,7 +59,7 @@ class BenchController:
         self.period_ns = round(NS_PER_S / scenario.sim.control_hz)
         # every tick's time is on the plant's step grid (the emulator's stamps)
         step_ns = round(NS_PER_S / scenario.sim.plant_hz)
-        self.refs = ReferenceTable(scenario.trajectory, step_ns, scenario.duration_s)
+        self.refs = ReferenceTable(scenario.trajectory, step_ns)
         self.t0_ns: int | None = None  # from the emulator's flight_start event
         self.state = "inactive"
         self.finished = False

@@ -20,29 +20,37 @@ NS_PER_S = 1_000_000_000
 
 
 class ReferenceTable:
-    """:func:`reference_rows` of a trajectory at every time ``k * step_ns`` of a flight,
-    computed at once.
+    """:func:`reference_rows` of a trajectory at the times ``k * step_ns`` (k >= 0), computed
+    :data:`BLOCK_STEPS` at a time.
 
-    The bench's controller and platform driver ask for the reference at every tick, at bus
-    times on the plant's step grid (the emulator stamps its frames and its clock t0 + k h). One
-    vectorised sample of the whole flight (60 s at 1 kHz: ~10 ms) replaces a sample of one
-    time per tick (~150 us, almost all numpy's per-call overhead), with the same bits (time
-    ``dt_ns / 1e9`` either way; ``tests/sim/test_reference_table.py``). A time off the grid or
-    beyond the flight is sampled as asked.
+    The bench's controller asks for the reference at every tick, at bus times on the plant's
+    step grid (the emulator stamps its frames and its clock t0 + k h). One vectorised sample of
+    a block (1 s at 1 kHz) costs about what a few samples of one time cost (~150 us each, almost
+    all numpy's per-call overhead), with the same bits (time ``dt_ns / 1e9`` either way;
+    ``tests/sim/test_reference_table.py``), and the table holds one block however long the
+    flight. A time off the grid is sampled as asked.
     """
 
-    def __init__(self, traj: object, step_ns: int, duration_s: float) -> None:
+    BLOCK_STEPS = 1000
+
+    def __init__(self, traj: object, step_ns: int) -> None:
         self.traj = traj
         self.step_ns = int(step_ns)
-        n = round(duration_s * NS_PER_S) // self.step_ns + 2  # the last step, and one more
-        self.rows = reference_rows(traj, (np.arange(n, dtype=np.int64) * self.step_ns) / NS_PER_S)
+        self.block = -1  # the block whose rows ``rows`` holds
+        self.rows = np.empty((0, 0))
 
     def at(self, dt_ns: int) -> np.ndarray:
         """The row at ``dt_ns`` ns after t = 0 (time ``dt_ns / 1e9`` s), the caller's own copy."""
         k, off = divmod(int(dt_ns), self.step_ns)
-        if off == 0 and 0 <= k < self.rows.shape[0]:
-            return self.rows[k].copy()
-        return reference_rows(self.traj, np.array([dt_ns / NS_PER_S]))[0]
+        if off or k < 0:
+            return reference_rows(self.traj, np.array([dt_ns / NS_PER_S]))[0]
+        block, i = divmod(k, self.BLOCK_STEPS)
+        if block != self.block:
+            first = block * self.BLOCK_STEPS
+            steps = np.arange(first, first + self.BLOCK_STEPS, dtype=np.int64)
+            self.rows = reference_rows(self.traj, (steps * self.step_ns) / NS_PER_S)
+            self.block = block
+        return self.rows[i].copy()
 
 
 def platform_state(scenario: Scenario, t: float, ref_row: np.ndarray) -> np.ndarray:

@@ -1,46 +1,48 @@
-"""hil.sim.reference.ReferenceTable: the rows computed at once for a flight are the bits a sample
-of one time gives, on the grid and off it."""
+"""hil.sim.reference.ReferenceTable: the rows computed a block at a time are the bits a sample of
+one time gives, on the grid and off it, in any block."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from hil.scenario import load_scenario
 from hil.sim.reference import NS_PER_S, ReferenceTable, reference_rows
 
 STEP_NS = 1_000_000
+B = ReferenceTable.BLOCK_STEPS
 
 
-@pytest.fixture(scope="module")
-def table() -> ReferenceTable:
-    return ReferenceTable(load_scenario("exp2_landing").trajectory, STEP_NS, 15.0)
+def _table() -> ReferenceTable:
+    return ReferenceTable(load_scenario("exp2_landing").trajectory, STEP_NS)
 
 
 def _one(traj: object, dt_ns: int) -> np.ndarray:
     return reference_rows(traj, np.array([dt_ns / NS_PER_S]))[0]
 
 
-def test_rows_on_the_grid_are_the_bits_of_a_single_sample(table: ReferenceTable) -> None:
-    n = table.rows.shape[0]
-    assert n == 15_002  # 0 .. 15 s, and one step more
+def test_rows_on_the_grid_are_the_bits_of_a_single_sample() -> None:
+    table = _table()
     rng = np.random.default_rng(0)
-    ks = np.concatenate([[0, 1, 2, n - 2, n - 1], rng.integers(0, n, 400)])
-    for k in ks:
-        got = table.at(int(k) * STEP_NS)
-        want = _one(table.traj, int(k) * STEP_NS)
-        assert got.tobytes() == want.tobytes(), k
+    edges = [0, 1, B - 1, B, B + 1, 7 * B - 1, 14_999, 15_000, 15_001, 3_600_000]
+    steps = sorted({*edges, *rng.integers(0, 16 * B, 300).tolist()})
+    for k in steps:
+        got = table.at(k * STEP_NS)
+        assert got.tobytes() == _one(table.traj, k * STEP_NS).tobytes(), k
+    assert table.rows.shape == (B, 12)  # one block held, the last one asked for
+    # and back to an earlier block: computed again, the same bits
+    assert table.at(5 * STEP_NS).tobytes() == _one(table.traj, 5 * STEP_NS).tobytes()
 
 
-def test_times_off_the_grid_or_beyond_it_are_sampled(table: ReferenceTable) -> None:
-    n = table.rows.shape[0]
-    for dt_ns in (1, 2_500_000 + 7, n * STEP_NS, (n + 100) * STEP_NS, -STEP_NS):
+def test_times_off_the_grid_or_before_it_are_sampled() -> None:
+    table = _table()
+    for dt_ns in (1, 2_500_007, 14_999_999_999, -STEP_NS):
         assert table.at(dt_ns).tobytes() == _one(table.traj, dt_ns).tobytes(), dt_ns
     # the trajectory moves: rows one step apart differ
     assert not np.array_equal(table.at(5_000 * STEP_NS), table.at(5_001 * STEP_NS))
 
 
-def test_a_row_is_the_callers_own(table: ReferenceTable) -> None:
+def test_a_row_is_the_callers_own() -> None:
+    table = _table()
     row = table.at(3 * STEP_NS)
     row[:] = np.nan
     assert np.isfinite(table.at(3 * STEP_NS)).all()
