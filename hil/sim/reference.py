@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from hil.model.state import PLATFORM_SIZE, R_ALPHA, R_ALPHA_DOT, initial_state
+from hil.recording.cdr import NS_PER_S
 from hil.scenario.loader import Scenario
 
 
@@ -14,9 +15,6 @@ def reference_rows(traj: object, t: np.ndarray) -> np.ndarray:
     """[alpha_d, alpha_d_dot, alpha_d_ddot] rows at times t."""
     s = traj.sample(t)  # type: ignore[attr-defined]
     return np.hstack([s.pos, s.vel, s.acc])
-
-
-NS_PER_S = 1_000_000_000
 
 
 class ReferenceTable:

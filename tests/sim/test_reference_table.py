@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from hil.recording.cdr import NS_PER_S
 from hil.scenario import load_scenario
-from hil.sim.reference import NS_PER_S, ReferenceTable, reference_rows
+from hil.sim.reference import ReferenceTable, reference_rows
 
 STEP_NS = 1_000_000
 B = ReferenceTable.BLOCK_STEPS
