@@ -162,7 +162,7 @@ class FlightMonitor:
             return RunStatus.GROUND_CONTACT, "quadrotor reached the ground"
         if flags & dyn.FLAG_CONTACT_ATTACHED:
             return RunStatus.GROUND_CONTACT, "payload hit a surface while on the cable"
-        if alpha_d is not None and any(  # per axis: numpy's max of 3 costs ~5 us a plant step
+        if alpha_d is not None and any(  # per axis: numpy's max of 3 cost 9 us a plant step
             abs(x[IX + j] - alpha_d[j]) > DIVERGENCE_ERROR_M for j in range(3)
         ):
             return RunStatus.DIVERGED, f"tracking error beyond {DIVERGENCE_ERROR_M} m"
