@@ -16,9 +16,9 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
-import polars as pl
 
 from analysis.phases import Interval, Phase, Window, closed_end, intersect, mask, merge, runs
 
@@ -28,15 +28,21 @@ SETPOINT_MARGIN_SHARE = 0.25  # ... or this share of the box's extent on that ax
 POSITION = ("x", "y", "z")
 
 
-def stale_position(frame: pl.DataFrame, window: Sequence[Interval]) -> tuple[list[Interval], str]:
-    """Intervals (inside ``window``) where x, y, z repeat exactly for STALE_S or longer."""
-    cols = [c for c in POSITION if c in frame.columns]
-    if not cols or frame.height < 3:
+def add_repeats(same: np.ndarray, v: np.ndarray) -> None:
+    """Clear ``same`` on each row where ``v`` is not finite or differs from the previous row
+    (``same`` starts True from the second row on: then, over the position columns, it is True
+    where all of them repeat)."""
+    same[0] = False
+    same[1:] &= (v[1:] == v[:-1]) & np.isfinite(v[1:])
+
+
+def stale_position(
+    t: np.ndarray, same: np.ndarray, cols: Sequence[str], window: Sequence[Interval]
+) -> tuple[list[Interval], str]:
+    """Intervals (inside ``window``) where the position columns ``cols`` repeat exactly for
+    STALE_S or longer (``same``: :func:`add_repeats` of each of them)."""
+    if not cols or t.size < 3:
         return [], ""
-    t = frame["t"].to_numpy()
-    p = np.column_stack([frame[c].to_numpy() for c in cols])
-    same = np.zeros(t.size, dtype=bool)
-    same[1:] = np.all(p[1:] == p[:-1], axis=1) & np.isfinite(p[1:]).all(axis=1)
     # a run of repeats: from the sample they repeat to the last repeat
     stale: list[Interval] = []
     for a, b in runs(t, same):
@@ -56,32 +62,44 @@ def stale_position(frame: pl.DataFrame, window: Sequence[Interval]) -> tuple[lis
     )
 
 
-def setpoints_outside_flight(frame: pl.DataFrame, window: Window) -> str:
-    """A warning when position setpoints lie outside the space flown (see the module)."""
-    t = frame["t"].to_numpy()
-    found: list[str] = []
-    for axis in POSITION:
-        if axis not in frame.columns or f"{axis}_d" not in frame.columns:
+@dataclass
+class Outside:
+    """The rows of one axis whose position setpoint lies outside the space flown (see the
+    module) and how far beyond it the worst one is (m)."""
+
+    axis: str
+    rows: np.ndarray
+    worst_m: float
+
+
+def setpoint_outside(
+    axis: str, t: np.ndarray, p: np.ndarray, d: np.ndarray, window: Window
+) -> Outside:
+    """:class:`Outside` of one axis: position ``p``, setpoint ``d``."""
+    worst = 0.0
+    rows = np.zeros(t.size, dtype=bool)
+    for a, b in window.for_quantity(axis):
+        sel = (t >= a) & (t <= b) & np.isfinite(p)
+        if sel.sum() < 2:
             continue
-        p = frame[axis].to_numpy()
-        d = frame[f"{axis}_d"].to_numpy()
-        worst = 0.0
-        rows = np.zeros(t.size, dtype=bool)
-        for a, b in window.for_quantity(axis):
-            sel = (t >= a) & (t <= b) & np.isfinite(p)
-            if sel.sum() < 2:
-                continue
-            lo, hi = float(p[sel].min()), float(p[sel].max())
-            margin = max(SETPOINT_MARGIN_M, SETPOINT_MARGIN_SHARE * (hi - lo))
-            out = sel & np.isfinite(d) & ((d < lo - margin) | (d > hi + margin))
-            if out.any():
-                rows |= out
-                worst = max(worst, float(np.max(np.maximum(lo - d[out], d[out] - hi))))
-        if rows.any():
-            spans = runs(t, rows)
+        lo, hi = float(p[sel].min()), float(p[sel].max())
+        margin = max(SETPOINT_MARGIN_M, SETPOINT_MARGIN_SHARE * (hi - lo))
+        out = sel & np.isfinite(d) & ((d < lo - margin) | (d > hi + margin))
+        if out.any():
+            rows |= out
+            worst = max(worst, float(np.max(np.maximum(lo - d[out], d[out] - hi))))
+    return Outside(axis, rows, worst)
+
+
+def setpoints_outside_flight(t: np.ndarray, axes: Sequence[Outside]) -> str:
+    """A warning when position setpoints lie outside the space flown (see the module)."""
+    found: list[str] = []
+    for o in axes:
+        if o.rows.any():
+            spans = runs(t, o.rows)
             found.append(
-                f"{axis}_d on {int(rows.sum())} rows (first {spans[0][0]:.1f}-{spans[0][1]:.1f} s, "
-                f"up to {worst:.1f} m beyond)"
+                f"{o.axis}_d on {int(o.rows.sum())} rows (first {spans[0][0]:.1f}-"
+                f"{spans[0][1]:.1f} s, up to {o.worst_m:.1f} m beyond)"
             )
     if not found:
         return ""
@@ -91,16 +109,14 @@ def setpoints_outside_flight(frame: pl.DataFrame, window: Window) -> str:
     )
 
 
-def setpoints_while_grounded(frame: pl.DataFrame, phases: Sequence[Phase]) -> str:
-    """A note when position setpoints are present while disarmed or on the ground."""
-    cols = [f"{a}_d" for a in POSITION if f"{a}_d" in frame.columns]
-    if not cols or not any(p.armed is not None or p.in_air is not None for p in phases):
+def setpoints_while_grounded(t: np.ndarray, present: np.ndarray, phases: Sequence[Phase]) -> str:
+    """A note when position setpoints are present (``present``: a row with any of them) while
+    disarmed or on the ground."""
+    if not any(p.armed is not None or p.in_air is not None for p in phases):
         return ""
     ground = [(p.start, p.end) for p in phases if p.armed is False or p.in_air is False]
     if not ground:
         return ""
-    t = frame["t"].to_numpy()
-    present = np.any(np.column_stack([np.isfinite(frame[c].to_numpy()) for c in cols]), axis=1)
     outside = present & mask(t, ground)
     if not outside.any():
         return ""
@@ -113,17 +129,10 @@ def setpoints_while_grounded(frame: pl.DataFrame, phases: Sequence[Phase]) -> st
     )
 
 
-def without(
-    frame: pl.DataFrame, intervals: Sequence[Interval], columns: Sequence[str]
-) -> pl.DataFrame:
-    """The frame with ``columns`` NaN on the rows inside ``intervals``."""
+def without(t: np.ndarray, values: np.ndarray, intervals: Sequence[Interval]) -> np.ndarray:
+    """``values`` NaN on the rows inside ``intervals`` (a copy; ``values`` itself if none)."""
     if not intervals:
-        return frame
-    m = pl.Series(mask(frame["t"].to_numpy(), intervals))
-    return frame.with_columns(
-        [
-            pl.when(m).then(float("nan")).otherwise(pl.col(c)).alias(c)
-            for c in columns
-            if c in frame.columns
-        ]
-    )
+        return values
+    out = values.copy()
+    out[mask(t, intervals)] = np.nan
+    return out

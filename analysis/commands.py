@@ -22,6 +22,7 @@ from hil.errors import UserError, user_error_code
 from hil.model.params import PlantParams
 
 if TYPE_CHECKING:
+    from analysis.columns import FlightColumns
     from analysis.ingest.profile import Profile
 
 
@@ -61,6 +62,15 @@ class LoadedFlight:
     notes: list[str]
     warnings: list[str] = field(default_factory=list)
     series: dict[str, pl.DataFrame] = field(default_factory=dict)
+    # a long recording's columns, kept in temporary files (:mod:`analysis.columns`); None: in
+    # memory
+    spilled: FlightColumns | None = None
+
+    def columns(self) -> FlightColumns:
+        """The flight's columns as the analysis reads them (:mod:`analysis.columns`)."""
+        from analysis.columns import FlightColumns
+
+        return self.spilled if self.spilled is not None else FlightColumns(self.frame)
 
     @property
     def duration_s(self) -> float:
@@ -107,6 +117,7 @@ def load(
         notes=list(flight.notes),
         warnings=list(flight.warnings),
         series=dict(flight.series),
+        spilled=flight.spilled,
     )
 
 
@@ -182,11 +193,52 @@ class Analysis:
     notes: list[str]
 
 
+def _position_axes(
+    columns: FlightColumns,
+    win: Any,
+    windows: list[Any],
+    stale: list[tuple[float, float]],
+    same: np.ndarray | None = None,
+    present: np.ndarray | None = None,
+) -> list[Any]:
+    """Each position axis's setpoint check (:func:`analysis.checks.setpoint_outside`) and
+    errors over ``windows``, the rows in ``stale`` left out; with ``same`` and ``present``,
+    also where the positions repeat and where any setpoint is present. Each axis's position
+    and setpoint asked for together, once."""
+    from analysis import checks
+    from analysis.metrics import error_of
+
+    t = columns.t
+    outside = []
+    for a in checks.POSITION:
+        has_p, has_d = a in columns.names, f"{a}_d" in columns.names
+        p = d = None
+        if has_p and has_d:
+            p, d = columns.get(a, f"{a}_d")
+        elif has_p and same is not None:
+            (p,) = columns.get(a)
+        elif has_d and present is not None:
+            (d,) = columns.get(f"{a}_d")
+        if p is not None and same is not None:
+            checks.add_repeats(same, p)
+        if d is not None and present is not None:
+            present |= np.isfinite(d)
+        if p is None or d is None:
+            continue
+        p = checks.without(t, p, stale)
+        outside.append(checks.setpoint_outside(a, t, p, d, win))
+        for w in windows:
+            w.add(f"e_{a}", ("max", "rms"), a, error_of(p, d))
+    return outside
+
+
 def analyse(flight: LoadedFlight, window: str | None = None, mode: str | None = None) -> Analysis:
-    """Phases, window (default: controlled in air; or ``--window`` / ``--mode``), metrics."""
+    """Phases, window (default: controlled in air; or ``--window`` / ``--mode``), checks and
+    metrics, over the whole window and per phase. The columns are asked for a quantity at a
+    time (:mod:`analysis.columns`)."""
     from analysis import checks
     from analysis.ingest.profile import AlignmentSettings
-    from analysis.metrics import window_metrics
+    from analysis.metrics import WindowMetrics, add_window_metrics, metric_rows
     from analysis.phases import (
         Window,
         chosen_window,
@@ -196,12 +248,12 @@ def analyse(flight: LoadedFlight, window: str | None = None, mode: str | None = 
         intersect,
     )
 
-    frame = flight.frame
-    t = frame["t"].to_numpy()
+    columns = flight.columns()
+    t = columns.t
     spans = [t] + [s["t"].to_numpy() for s in flight.series.values() if s.height]
     t_all = np.concatenate(spans) if spans else t
     t_range = (float(t_all.min()), closed_end(float(t_all.max()))) if t_all.size else (0.0, 0.0)
-    phases, notes = flight_phases(frame, flight.events, flight.metadata)
+    phases, notes = flight_phases(columns, flight.events, flight.metadata)
     whole = WHOLE.get(flight.kind, "the whole log (it records no arming, landing or flight mode)")
     family = flight.metadata.get("mode_family")
     win = chosen_window(phases, family, t_range, whole, window, mode)
@@ -213,23 +265,10 @@ def analyse(flight: LoadedFlight, window: str | None = None, mode: str | None = 
             + ": no flight to measure, so no tracking metrics (--window START:END measures "
             "any stretch anyway)"
         )
-    stale, message = checks.stale_position(frame, win.intervals)
-    if message:
-        warnings.append(message)
-        frame = checks.without(frame, stale, ["x", "y", "z"])
-    outside = checks.setpoints_outside_flight(frame, win)
-    if outside:
-        warnings.append(outside)
-    grounded = checks.setpoints_while_grounded(frame, phases)
-    if grounded and win.default:
-        notes.append(grounded)
-    align = flight.metadata.get("alignment") or {}
-    alignment = AlignmentSettings(
-        align.get("method", AlignmentSettings.method), align.get("limit_s")
-    )
-    metrics, samples, few = window_metrics(frame, win, flight.series, alignment)
-    warnings += few
-    phase_metrics = []
+    pm = columns.get("payload_mode")[0] if "payload_mode" in columns.names else None
+    rows = metric_rows(t, pm)
+    windows = [WindowMetrics(win, t, rows)]
+    phase_windows: list[WindowMetrics | None] = []
     if has_phase_info(phases):
         for p in phases:
             span = [(p.start, p.end)]
@@ -239,12 +278,40 @@ def analyse(flight: LoadedFlight, window: str | None = None, mode: str | None = 
                 {k: intersect(v, span) for k, v in win.per_axis.items()},
                 win.default,
             )
-            m, n, _ = (
-                window_metrics(frame, sub, flight.series, alignment)
-                if sub.intervals
-                else ({}, {}, [])
-            )
-            phase_metrics.append({**p.to_dict(), "metrics": m, "metric_samples": n})
+            phase_windows.append(WindowMetrics(sub, t, rows) if sub.intervals else None)
+    every = windows + [w for w in phase_windows if w is not None]
+
+    # the rows where the position stops updating are known once all three axes are read:
+    # then the axes are measured again without them (read again only when there are such rows)
+    same = np.ones(t.size, dtype=bool)
+    present = np.zeros(t.size, dtype=bool)
+    outside = _position_axes(columns, win, every, [], same, present)
+    position = [a for a in checks.POSITION if a in columns.names]
+    stale, message = checks.stale_position(t, same, position, win.intervals)
+    del same
+    if message:
+        warnings.append(message)
+        outside = _position_axes(columns, win, every, stale)
+    message = checks.setpoints_outside_flight(t, outside)
+    if message:
+        warnings.append(message)
+    grounded = checks.setpoints_while_grounded(t, present, phases)
+    if grounded and win.default:
+        notes.append(grounded)
+    add_window_metrics(every, columns, error_axes=("l",))
+    align = flight.metadata.get("alignment") or {}
+    alignment = AlignmentSettings(
+        align.get("method", AlignmentSettings.method), align.get("limit_s")
+    )
+    if flight.series:
+        for w in every:
+            w.add_tracking(flight.series, alignment)
+    metrics, samples, few = windows[0].result()
+    warnings += few
+    phase_metrics = []
+    for p, pw in zip(phases if phase_windows else [], phase_windows, strict=True):
+        m, n, _ = pw.result() if pw is not None else ({}, {}, [])
+        phase_metrics.append({**p.to_dict(), "metrics": m, "metric_samples": n})
     return Analysis(phases, win, metrics, samples, phase_metrics, warnings, notes)
 
 

@@ -4,18 +4,23 @@ Window: every sample from the start of the trajectory (t >= 0) to the end of the
 payload hangs on the cable (``payload_mode == 0``; nothing after the release). Maxima are of the
 absolute value, RMS is sqrt(mean(v^2)) over the samples of the window (uniform sampling assumed,
 as the recordings are). Tracking errors are e = alpha - alpha_d against the desired trajectory.
-A metric whose columns the frame lacks is absent from the result.
+A metric whose columns the frame lacks is absent from the result. The sums run over blocks of
+``BLOCK_ROWS`` rows (a flight of up to that many rows sums as one numpy reduction), so that a
+long flight's metrics take no copy of its columns.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
 
 if TYPE_CHECKING:
+    from analysis.columns import FlightColumns
     from analysis.ingest.profile import AlignmentSettings
     from analysis.phases import Window
 
@@ -24,39 +29,82 @@ TABLE3_KEYS = tuple(f"e_{a}_{s}" for s in ("max", "rms") for a in "xyzl")
 METRIC_KEYS = TABLE2_KEYS + TABLE3_KEYS
 
 
-def metric_window(frame: pl.DataFrame) -> pl.DataFrame:
+BLOCK_ROWS = 1 << 20  # rows per block of the sums
+
+# the values of a metric on the rows [start, stop): a column, or a column minus its setpoint
+ValuesOf = Callable[[int, int], np.ndarray]
+
+
+def metric_rows(t: np.ndarray, payload_mode: np.ndarray | None) -> np.ndarray:
     """The rows the metrics are computed over (see the module docstring)."""
-    mask = pl.col("t") >= 0.0
-    if "payload_mode" in frame.columns:
-        mask = mask & (pl.col("payload_mode") == 0.0)
-    return frame.filter(mask)
+    rows = t >= 0.0
+    if payload_mode is not None:
+        rows &= payload_mode == 0.0
+    return rows
 
 
-def _max_rms(values: np.ndarray) -> tuple[float, float]:
-    v = values[np.isfinite(values)]
-    if v.size == 0:
-        return math.nan, math.nan
-    return float(np.max(np.abs(v))), float(np.sqrt(np.mean(v * v)))
+@dataclass
+class MaxRms:
+    """max |v| and sqrt(mean v^2) over the finite values of the chosen rows, with how many
+    there were and the first and last of their rows (-1 when none)."""
+
+    max: float = math.nan
+    rms: float = math.nan
+    n: int = 0
+    first: int = -1
+    last: int = -1
+
+
+def max_rms(rows: np.ndarray, values_of: ValuesOf) -> MaxRms:
+    """:class:`MaxRms` of ``values_of`` over ``rows`` (bool), BLOCK_ROWS rows at a time."""
+    top, squares, n, first, last = -math.inf, 0.0, 0, -1, -1
+    for start in range(0, rows.size, BLOCK_ROWS):
+        stop = min(start + BLOCK_ROWS, rows.size)
+        v = values_of(start, stop)
+        ok = rows[start:stop] & np.isfinite(v)
+        used = np.flatnonzero(ok)
+        if used.size == 0:
+            continue
+        if first < 0:
+            first = start + int(used[0])
+        last = start + int(used[-1])
+        v = v[used]
+        top = max(top, float(np.max(np.abs(v))))
+        squares += float(np.sum(v * v))
+        n += used.size
+    if n == 0:
+        return MaxRms()
+    return MaxRms(top, math.sqrt(squares / n), n, first, last)
+
+
+def degrees_of(theta: np.ndarray) -> ValuesOf:
+    return lambda a, b: np.degrees(theta[a:b])
+
+
+def error_of(value: np.ndarray, setpoint: np.ndarray) -> ValuesOf:
+    return lambda a, b: value[a:b] - setpoint[a:b]
 
 
 def flight_metrics(frame: pl.DataFrame) -> dict[str, float]:
     """Table II and Table III metrics of one flight (keys: METRIC_KEYS, where computable)."""
-    win = metric_window(frame)
+    from analysis.columns import FlightColumns
+
+    cols = FlightColumns(frame)
+    pm = cols.get("payload_mode")[0] if "payload_mode" in cols.names else None
+    rows = metric_rows(cols.t, pm)
     out: dict[str, float] = {}
     for axis in ("x", "y"):
-        col = f"theta_{axis}"
-        if col in win.columns:
-            mx, rms = _max_rms(np.degrees(win[col].to_numpy()))
-            if math.isfinite(mx):
-                out[f"theta_{axis}_max_deg"] = mx
-                out[f"theta_{axis}_rms_deg"] = rms
+        if f"theta_{axis}" in cols.names:
+            m = max_rms(rows, degrees_of(*cols.get(f"theta_{axis}")))
+            if m.n:
+                out[f"theta_{axis}_max_deg"] = m.max
+                out[f"theta_{axis}_rms_deg"] = m.rms
     for axis in ("x", "y", "z", "l"):
-        if axis in win.columns and f"{axis}_d" in win.columns:
-            e = win[axis].to_numpy() - win[f"{axis}_d"].to_numpy()
-            mx, rms = _max_rms(e)
-            if math.isfinite(mx):
-                out[f"e_{axis}_max"] = mx
-                out[f"e_{axis}_rms"] = rms
+        if {axis, f"{axis}_d"} <= cols.names:
+            m = max_rms(rows, error_of(*cols.get(axis, f"{axis}_d")))
+            if m.n:
+                out[f"e_{axis}_max"] = m.max
+                out[f"e_{axis}_rms"] = m.rms
     return {k: out[k] for k in METRIC_KEYS if k in out}
 
 
@@ -136,77 +184,96 @@ MIN_METRIC_SAMPLES = 20  # fewer samples than this: the metric is reported with 
 MIN_METRIC_SHARE = 0.5  # ... or fewer than this share of its window's rows
 
 
-def _samples(t: np.ndarray, ok: np.ndarray) -> dict[str, Any]:
-    used = t[ok]
-    if used.size == 0:
-        return {"n": 0, "start_s": None, "end_s": None}
-    return {"n": int(used.size), "start_s": float(used[0]), "end_s": float(used[-1])}
+@dataclass
+class WindowMetrics:
+    """Table II / III metrics over one window (per quantity), each with its sample count and
+    time span, and warnings for metrics taken from few samples; filled a quantity at a time
+    (:meth:`add`), so that the caller holds only that quantity's columns. ``rows``: as
+    :func:`metric_rows` (from t = 0, payload on the cable)."""
 
+    window: Window
+    t: np.ndarray
+    rows: np.ndarray
+    metrics: dict[str, float] = field(default_factory=dict)
+    samples: dict[str, dict[str, Any]] = field(default_factory=dict)
+    _warnings: dict[str, str] = field(default_factory=dict)
 
-def window_metrics(
-    frame: pl.DataFrame,
-    window: Window,
-    series: dict[str, pl.DataFrame] | None = None,
-    alignment: AlignmentSettings | None = None,
-) -> tuple[dict[str, float], dict[str, dict[str, Any]], list[str]]:
-    """Table II / III metrics over ``window`` (per quantity), each with its sample count and
-    time span, and warnings for metrics taken from few samples. Rows: as
-    :func:`metric_window` (from t = 0, payload on the cable). With ``series``: attitude and
-    body-rate tracking at the estimate's own rate too (:mod:`analysis.tracking`)."""
-    from analysis.phases import mask
+    def add(self, prefix: str, suffixes: tuple[str, str], quantity: str, values: ValuesOf) -> None:
+        """The max and RMS of ``values`` (keys ``prefix_suffix``) over the quantity's rows, in
+        place of any added before; none where no row has a value."""
+        from analysis.phases import mask
 
-    win = metric_window(frame)
-    t = win["t"].to_numpy()
-    out: dict[str, float] = {}
-    samples: dict[str, dict[str, Any]] = {}
-    warnings: list[str] = []
-
-    def put(prefix: str, suffixes: tuple[str, str], values: np.ndarray, rows: np.ndarray) -> None:
-        ok = rows & np.isfinite(values)
-        mx, rms = _max_rms(values[ok])
-        if not math.isfinite(mx):
-            return
         keys = [f"{prefix}_{suffixes[0]}", f"{prefix}_{suffixes[1]}"]
-        out[keys[0]], out[keys[1]] = mx, rms
-        info = _samples(t, ok)
         for k in keys:
-            samples[k] = info
+            self.metrics.pop(k, None)
+            self.samples.pop(k, None)
+            self._warnings.pop(k, None)
+        rows = self.rows & mask(self.t, self.window.for_quantity(quantity))
+        m = max_rms(rows, values)
+        if m.n == 0:
+            return
+        self.metrics[keys[0]], self.metrics[keys[1]] = m.max, m.rms
+        info = {"n": m.n, "start_s": float(self.t[m.first]), "end_s": float(self.t[m.last])}
+        for k in keys:
+            self.samples[k] = info
         n_rows = int(rows.sum())
-        if info["n"] < MIN_METRIC_SAMPLES or info["n"] < MIN_METRIC_SHARE * n_rows:
-            warnings.append(
-                f"{prefix} from only {info['n']} of the {n_rows} rows of its window (the rest "
+        if m.n < MIN_METRIC_SAMPLES or m.n < MIN_METRIC_SHARE * n_rows:
+            self._warnings[keys[0]] = (
+                f"{prefix} from only {m.n} of the {n_rows} rows of its window (the rest "
                 "lack a value or a setpoint): read it with care"
             )
 
-    for axis in ("x", "y"):
-        col = f"theta_{axis}"
-        if col in win.columns:
-            rows = mask(t, window.for_quantity("theta"))
-            put(f"theta_{axis}", ("max_deg", "rms_deg"), np.degrees(win[col].to_numpy()), rows)
-    for axis in ("x", "y", "z", "l"):
-        if axis in win.columns and f"{axis}_d" in win.columns:
-            rows = mask(t, window.for_quantity(axis))
-            e = win[axis].to_numpy() - win[f"{axis}_d"].to_numpy()
-            put(f"e_{axis}", ("max", "rms"), e, rows)
-    if series:
+    def add_tracking(
+        self, series: dict[str, pl.DataFrame], alignment: AlignmentSettings | None = None
+    ) -> None:
+        """Attitude and body-rate tracking at the estimate's own rate (:mod:`analysis.tracking`)."""
         from analysis.ingest.profile import AlignmentSettings as _Alignment
         from analysis.tracking import tracking_metrics
 
         tracked, tracked_n, _ = tracking_metrics(
             series,
-            window.for_quantity("attitude"),
-            window.for_quantity("rates"),
+            self.window.for_quantity("attitude"),
+            self.window.for_quantity("rates"),
             alignment or _Alignment(),
         )
-        out.update(tracked)
-        samples.update(tracked_n)
+        self.metrics.update(tracked)
+        self.samples.update(tracked_n)
         for stem in ("err_rms_deg", "rate_err_rms_dps"):
             for axis in ("roll", "pitch", "yaw"):
                 info = tracked_n.get(f"{axis}_{stem}")
                 if info is not None and info["n"] < MIN_METRIC_SAMPLES:
-                    warnings.append(
+                    self._warnings[f"{axis}_{stem}"] = (
                         f"{axis}_{stem.replace('_rms', '')} from only {info['n']} samples: read "
                         "it with care"
                     )
-    order = [k for k in METRIC_KEYS if k in out] + [k for k in out if k not in METRIC_KEYS]
-    return {k: out[k] for k in order}, {k: samples[k] for k in order}, warnings
+
+    def result(self) -> tuple[dict[str, float], dict[str, dict[str, Any]], list[str]]:
+        """(metrics, their samples, warnings), Table II and III keys first, in their order."""
+        out = self.metrics
+        order = [k for k in METRIC_KEYS if k in out] + [k for k in out if k not in METRIC_KEYS]
+        warned = [k for k in order if k in self._warnings]
+        return (
+            {k: out[k] for k in order},
+            {k: self.samples[k] for k in order},
+            [self._warnings[k] for k in warned],
+        )
+
+
+def add_window_metrics(
+    windows: list[WindowMetrics],
+    columns: FlightColumns,
+    error_axes: Sequence[str] = ("x", "y", "z", "l"),
+) -> None:
+    """Each window's Table II / III metrics from ``columns``, a quantity at a time (each
+    quantity's columns asked for once, for all windows): the errors of ``error_axes`` (the
+    caller may measure the others itself, from positions it has checked) and the swing."""
+    for axis in error_axes:
+        if {axis, f"{axis}_d"} <= columns.names:
+            values = error_of(*columns.get(axis, f"{axis}_d"))
+            for w in windows:
+                w.add(f"e_{axis}", ("max", "rms"), axis, values)
+    for axis in ("x", "y"):
+        if f"theta_{axis}" in columns.names:
+            values = degrees_of(*columns.get(f"theta_{axis}"))
+            for w in windows:
+                w.add(f"theta_{axis}", ("max_deg", "rms_deg"), "theta", values)

@@ -23,12 +23,14 @@ import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import polars as pl
 
 from hil.errors import UserError
+
+if TYPE_CHECKING:
+    from analysis.columns import FlightColumns
 
 Interval = tuple[float, float]
 IN_AIR_HEIGHT_M = 0.5  # without a land detector: in the air this far above the arming height
@@ -221,14 +223,17 @@ def _state_at(steps: list[tuple[float, Any]], t: float) -> Any:
 
 
 def _height_in_air(
-    frame: pl.DataFrame, armed_steps: list[tuple[float, bool | None]]
+    columns: FlightColumns, armed_steps: list[tuple[float, bool | None]]
 ) -> list[tuple[float, bool | None]] | None:
     """In-air steps from the height above the arming height (no land detector in the log)."""
-    if "z" not in frame.columns:
+    if "z" not in columns.names:
         return None
-    t = frame["t"].to_numpy()
-    z = frame["z"].to_numpy()
-    armed = np.array([bool(_state_at(armed_steps, ti)) for ti in t])
+    t = columns.t
+    (z,) = columns.get("z")
+    starts = np.array([ts for ts, _ in armed_steps])
+    states = np.array([bool(s) for _, s in armed_steps])
+    at = np.maximum(np.searchsorted(starts, t, side="right") - 1, 0)
+    armed = states[np.where(np.isnan(t), 0, at)]  # the step each stamp is in (_state_at)
     if not armed.any():
         return [(-math.inf, False)]
     in_air = np.zeros(t.size, dtype=bool)
@@ -246,16 +251,16 @@ def _height_in_air(
 
 
 def _touchdowns(
-    frame: pl.DataFrame, steps: list[tuple[float, bool | None]], notes: list[str]
+    columns: FlightColumns, steps: list[tuple[float, bool | None]], notes: list[str]
 ) -> list[tuple[float, bool | None]]:
     """Each landing moved back to the touchdown: land detectors confirm the ground a second or
     so after it (PX4's land setpoint keeps descending meanwhile). The touchdown is the first
     sample from which the height stays within GROUND_BAND_M of the ground level (the median
     height over GROUND_LEVEL_S after the detector's landing)."""
-    if "z" not in frame.columns:
+    if "z" not in columns.names:
         return steps
-    t = frame["t"].to_numpy()
-    z = frame["z"].to_numpy()
+    t = columns.t
+    (z,) = columns.get("z")
     out: list[tuple[float, bool | None]] = []
     moved = []
     for i, (ts, state) in enumerate(steps):
@@ -282,11 +287,12 @@ def _touchdowns(
 
 
 def flight_phases(
-    frame: pl.DataFrame, events: Sequence[Any], metadata: dict[str, Any]
+    columns: FlightColumns, events: Sequence[Any], metadata: dict[str, Any]
 ) -> tuple[list[Phase], list[str]]:
-    """The log's phases and notes on how they were found."""
+    """The log's phases and notes on how they were found (the height ``z`` read only where
+    the log has no land detector, or for the touchdowns)."""
     notes: list[str] = []
-    t = frame["t"].to_numpy()
+    t = columns.t
     if t.size == 0:
         return [], notes
     t0, t1 = float(t[0]), float(t[-1])
@@ -297,9 +303,9 @@ def flight_phases(
     has_arming = armed_steps[0][1] is not None
     if has_air:
         notes.append("in the air: from the log's land detector")
-        air_steps = _touchdowns(frame, air_steps, notes)
+        air_steps = _touchdowns(columns, air_steps, notes)
     elif has_arming:
-        steps = _height_in_air(frame, armed_steps)
+        steps = _height_in_air(columns, armed_steps)
         if steps is not None:
             air_steps = steps
             notes.append(

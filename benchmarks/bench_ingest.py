@@ -2,7 +2,8 @@
 read back into the canonical frame plus the Table II/III metrics; the decode rate in messages
 per second; the whole ``hil analyze`` as a process of its own (wall time, peak resident memory)
 against the targets of a big log; and the floor under them: the time just to read and
-decompress the file's chunks, and the memory of the columns ``hil analyze`` keeps.
+decompress the file's chunks, and the size of the columns ``hil analyze`` reads (a long
+recording's are spilled to temporary files: see ``analysis.columns``).
 
 Run: .venv/bin/python benchmarks/bench_ingest.py [--minutes M] [--repeat N] [--recording PATH]
 """
@@ -99,6 +100,7 @@ def main() -> None:
     )
     args = parser.parse_args()
 
+    from analysis.columns import SPILL_ABOVE_BYTES
     from analysis.commands import ANALYZE_COLUMNS
     from analysis.ingest import load_flight
     from analysis.metrics import flight_metrics
@@ -149,10 +151,12 @@ def main() -> None:
         f"for 10 min); peak {max(peaks):.0f} MiB resident (target <= {TARGET_PEAK_MIB:g} MiB)"
     )
     columns_mib = n * (len(ANALYZE_COLUMNS) + 1) * 8 / MIB
+    spilled = n * len(ANALYZE_COLUMNS) * 8 > SPILL_ABOVE_BYTES
+    where = "in temporary files, a step's columns in memory at a time" if spilled else "in memory"
     print(
         f"floor: reading + decompressing the chunks alone {floor_s:.2f} s (best of "
-        f"{args.repeat}); the {len(ANALYZE_COLUMNS) + 1} float64 columns hil analyze keeps "
-        f"{columns_mib:.0f} MiB"
+        f"{args.repeat}); the {len(ANALYZE_COLUMNS) + 1} float64 columns hil analyze reads "
+        f"{columns_mib:.0f} MiB, {where} (spilled above {SPILL_ABOVE_BYTES / MIB:.0f} MiB)"
     )
 
 

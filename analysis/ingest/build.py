@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
@@ -22,6 +22,9 @@ from analysis.ingest.profile import AlignmentSettings, DerivativeSettings
 from hil.frames import cable_coordinates
 from hil.recording.messages import Event
 from hil.recording.schema import COLUMNS
+
+if TYPE_CHECKING:
+    from analysis.columns import FlightColumns
 
 QUAT_NORM_TOLERANCE = 0.1  # |q| further than this from 1: not an attitude (unset or corrupt)
 SERIES = {
@@ -56,6 +59,9 @@ class IngestedFlight:
     events: list[Event] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     series: dict[str, pl.DataFrame] = field(default_factory=dict)
+    # a long recording's columns, kept in temporary files (:mod:`analysis.columns`); None: in
+    # memory
+    spilled: FlightColumns | None = None
 
     @property
     def duration_s(self) -> float:

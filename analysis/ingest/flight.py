@@ -29,12 +29,19 @@ def flight_from_mcap_hil(
     path: str | os.PathLike[str], profile: Profile, columns: Collection[str] | None = None
 ) -> IngestedFlight:
     """One of our own MCAP recordings (``hil.recording.read_flight``; the profile is unused);
-    ``columns``: only these are decoded (and ``t``)."""
-    from hil.recording import FIXED_TOPICS, RecordingError, read_flight
+    ``columns``: only these are decoded (and ``t``); a recording whose columns would take more
+    than ``SPILL_ABOVE_BYTES`` (or whose rows its summary does not count) decodes them into
+    temporary files, its frame's pages released as the analysis moves on (``spilled``)."""
+    from analysis.columns import SPILL_ABOVE_BYTES
+    from hil.recording import FIXED_TOPICS, RecordingError, read_flight, summary_rows
 
     path = Path(path)
+    spill = False
+    if columns is not None:
+        rows = summary_rows(path)  # None: no summary (a writer killed before its end)
+        spill = rows is None or rows * 8 * len(columns) > SPILL_ABOVE_BYTES
     try:
-        flight = read_flight(path, columns)
+        flight = read_flight(path, columns, spill)
     except RecordingError as exc:
         raise IngestError(str(exc)) from exc
     warnings: list[str] = []
@@ -50,9 +57,14 @@ def flight_from_mcap_hil(
         present |= {c for t in flight.topics if t in FIXED_TOPICS for c in FIXED_TOPICS[t].fields}
     warnings += _channel_check(flight, present)
     meta = {**flight.metadata, "start_ns": flight.start_ns, "complete": salvage.complete}
-    return IngestedFlight(
+    ingested = IngestedFlight(
         flight.frame, "mcap-hil", path, meta, [], list(flight.events), warnings=warnings
     )
+    if flight.spill is not None:
+        from analysis.columns import FlightColumns
+
+        ingested.spilled = FlightColumns(flight.frame, flight.release)
+    return ingested
 
 
 BUS_PREFIX = "/bus/"  # a bench recording's raw bus samples, not read into the frame

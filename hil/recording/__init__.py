@@ -32,6 +32,7 @@ if TYPE_CHECKING:
         available_topics,
         read_flight,
         read_topic,
+        summary_rows,
     )
     from hil.recording.writer import (
         CHUNK_SIZE_BYTES,
@@ -61,6 +62,7 @@ _HOME = {
     "available_topics": "reader",
     "read_flight": "reader",
     "read_topic": "reader",
+    "summary_rows": "reader",
     "CHUNK_SIZE_BYTES": "writer",
     "FLUSH_INTERVAL_S": "writer",
     "RUN_METADATA_NAME": "writer",
@@ -92,6 +94,7 @@ __all__ = [
     "read_flight",
     "read_topic",
     "recording_path",
+    "summary_rows",
     "write_flight",
 ]
 

@@ -15,8 +15,10 @@ has no outcome, so no ``status`` (nothing is assumed).
 
 from __future__ import annotations
 
+import mmap
 import os
 import struct
+import tempfile
 import warnings
 import zlib
 from collections.abc import Iterable
@@ -108,6 +110,14 @@ class Flight:
     channel_topics: dict[int, set[str]] = field(default_factory=dict)
     channel_messages: dict[int, int] = field(default_factory=dict)
     topics: list[str] = field(default_factory=list)  # the topics of the file's channels
+    # the temporary files the frame's decoded columns are in (read_flight's ``spill``), if any
+    spill: Spill | None = None
+
+    def release(self) -> None:
+        """With ``spill``: drop the pages of the columns accessed so far from this process's
+        memory (they stay in the files, read back when next accessed)."""
+        if self.spill is not None:
+            self.spill.release()
 
 
 @cache
@@ -119,23 +129,64 @@ def _record_view_dtype(n_fields: int) -> np.dtype:
 _CDR_HEADER = np.frombuffer(ENCAPSULATION_CDR_LE, dtype=np.uint8)
 
 
+class Spill:
+    """Decoded columns kept in unlinked temporary files (in ``TMPDIR``), mapped into memory:
+    :meth:`release` lets go of the pages touched so far, which stay in the files (the kernel's
+    page cache) and are read back when next accessed. A long recording's columns then take
+    this process's memory only while they are being used."""
+
+    def __init__(self) -> None:
+        self._maps: list[mmap.mmap] = []
+
+    def columns(self, rows: int, count: int) -> np.ndarray:
+        """A (rows, count) float64 array in Fortran order (each column contiguous, page
+        aligned), zeros until written."""
+        page_rows = mmap.PAGESIZE // 8
+        stride = -(-max(rows, 1) // page_rows) * page_rows
+        with tempfile.TemporaryFile(prefix="hil-columns-") as f:
+            f.truncate(stride * max(count, 1) * 8)
+            mapped = mmap.mmap(f.fileno(), stride * max(count, 1) * 8)
+        self._maps.append(mapped)
+        block = np.frombuffer(mapped, dtype=np.float64).reshape(max(count, 1), stride).T
+        return block[:rows, :count]
+
+    def release(self) -> None:
+        """Drop the mapped pages from this process's memory (their data stays in the files)."""
+        for mapped in self._maps:
+            mapped.madvise(mmap.MADV_DONTNEED)
+
+
 class _Columns:
     """One fixed-layout channel decoded chunk by chunk into preallocated columns.
 
     ``keep``: the indices of the float64 fields stored (the others are skipped when decoded);
     ``stamps``: whether the stamps are stored (a topic none of whose fields is wanted only
-    counts its messages). The columns are one Fortran-order block, so each is contiguous.
+    counts its messages). The columns are one Fortran-order block, so each is contiguous;
+    with ``spill``, in its temporary file.
     """
 
-    def __init__(self, n_fields: int, keep: tuple[int, ...], stamps: bool, capacity: int):
+    def __init__(
+        self,
+        n_fields: int,
+        keep: tuple[int, ...],
+        stamps: bool,
+        capacity: int,
+        spill: Spill | None = None,
+    ):
         self.n_fields = n_fields
         self.payload_size = int(payload_dtype(n_fields).itemsize)
         self.keep = keep
         self.stamps = stamps
         self.n = 0
+        self._spill = spill
         self._t_ns = np.empty(capacity if stamps else 0, dtype=np.int64)
-        self._values = np.empty((capacity if keep else 0, len(keep)), dtype=np.float64, order="F")
+        self._values = self._block(capacity if keep else 0)
         self._capacity = capacity
+
+    def _block(self, rows: int) -> np.ndarray:
+        if self._spill is not None and rows and self.keep:
+            return self._spill.columns(rows, len(self.keep))
+        return np.empty((rows, len(self.keep)), dtype=np.float64, order="F")
 
     def append(self, records: np.ndarray) -> bool:
         """Decode message records of this channel (:func:`_record_view_dtype`); False (nothing
@@ -165,7 +216,7 @@ class _Columns:
             t_ns[: self.n] = self._t_ns[: self.n]
             self._t_ns = t_ns
         if self.keep:
-            values = np.empty((capacity, len(self.keep)), dtype=np.float64, order="F")
+            values = self._block(capacity)
             values[: self.n] = self._values[: self.n]
             self._values = values
         self._capacity = capacity
@@ -195,6 +246,7 @@ class _Scan:
     shapes: dict[int, _Shape] = field(default_factory=dict)  # chunk shapes seen, by length
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     salvage: Salvage | None = None
+    spill: Spill | None = None  # the decoded columns' temporary files, if they are spilled
 
     def topics(self) -> list[str]:
         return sorted({c.topic for c in self.channels.values()})
@@ -236,6 +288,8 @@ class _Scan:
                     self._keep_payloads(channel_id, records)
         self.pending.clear()
         self.pending_bytes = 0
+        if self.spill is not None:
+            self.spill.release()
 
     def _keep_payloads(self, channel_id: int, records: np.ndarray) -> None:
         """Keep the payloads of equal-size message records (their bytes, flat) as a block."""
@@ -266,7 +320,7 @@ class _Scan:
             self.capacity.get(channel_id, 0),
             self.file_bytes // (9 + _MESSAGE_HEAD_BYTES + payload_size),
         )
-        sink = _Columns(len(layout.fields), keep, stamps, capacity)
+        sink = _Columns(len(layout.fields), keep, stamps, capacity, self.spill)
         self.decoded[channel_id] = sink
         return sink
 
@@ -457,9 +511,10 @@ def _walk_chunk(scan: _Scan, data: bytes) -> tuple[list[_Run], bool]:
     return runs, only_messages
 
 
-def _summary_counts(f: BinaryIO, size: int) -> dict[int, int]:
+def _summary_counts(f: BinaryIO, size: int, topics: dict[int, str] | None = None) -> dict[int, int]:
     """Messages per channel as the summary's statistics record gives them (a capacity hint);
-    {} when the file has no readable summary (a writer killed before its end)."""
+    {} when the file has no readable summary (a writer killed before its end). ``topics``:
+    filled with the summary's channel records (id: topic)."""
     try:
         if size < 2 * len(MCAP_MAGIC) + _FOOTER_BYTES:
             return {}
@@ -472,28 +527,53 @@ def _summary_counts(f: BinaryIO, size: int) -> dict[int, int]:
             return {}
         f.seek(summary_start)
         pos = summary_start
+        counts: dict[int, int] = {}
         while pos + 9 <= summary_end:
             opcode, length = _RECORD_HEAD.unpack(f.read(9))
             if opcode == Opcode.STATISTICS:
-                return dict(Statistics.read(_stream(f.read(length))).channel_message_counts)
-            f.seek(length, os.SEEK_CUR)
+                counts = dict(Statistics.read(_stream(f.read(length))).channel_message_counts)
+                if topics is None:
+                    return counts
+            elif opcode == Opcode.CHANNEL and topics is not None:
+                channel = Channel.read(_stream(f.read(length)))
+                topics[channel.id] = channel.topic
+            else:
+                f.seek(length, os.SEEK_CUR)
             pos += 9 + length
+        return counts
     except Exception:  # a damaged summary: no hint, the columns grow as they fill
         pass
     return {}
 
 
-def _scan(path: str | os.PathLike[str], columns: frozenset[str] | None = None) -> _Scan:
+def summary_rows(path: str | os.PathLike[str]) -> int | None:
+    """The frame's rows (``/hil/state`` messages) as the file's summary counts them, without
+    reading its chunks; None when it has no readable summary (a writer killed before its end)."""
+    topics: dict[int, str] = {}
+    try:
+        with open(path, "rb") as f:
+            counts = _summary_counts(f, os.fstat(f.fileno()).st_size, topics)
+    except OSError:  # the reader names what is wrong with the file
+        return None
+    if not counts:
+        return None
+    return sum(n for cid, n in counts.items() if topics.get(cid) == STATE_TOPIC)
+
+
+def _scan(
+    path: str | os.PathLike[str], columns: frozenset[str] | None = None, spill: bool = False
+) -> _Scan:
     """Read every intact record of the file front to back; stop at the first broken one.
 
     The records are framed here and parsed with mcap's record classes (a chunk's fixed fields
     by :func:`_chunk`); mcap's own stream reader would also parse every message index entry in
     Python, which we do not need.
-    ``columns``: the fields of the flight topics to decode (None: all).
+    ``columns``: the fields of the flight topics to decode (None: all); ``spill``: decode them
+    into temporary files (:class:`Spill`).
     """
     p = Path(path)
     size = p.stat().st_size
-    scan = _Scan(p, size, columns)
+    scan = _Scan(p, size, columns, spill=Spill() if spill else None)
     header_seen = complete = False
     corrupt = 0
     failure = ""
@@ -683,7 +763,9 @@ def _events(scan: _Scan, start_ns: int) -> list[Event]:
     return events
 
 
-def read_flight(path: str | os.PathLike[str], columns: Iterable[str] | None = None) -> Flight:
+def read_flight(
+    path: str | os.PathLike[str], columns: Iterable[str] | None = None, spill: bool = False
+) -> Flight:
     """Read a recording into the canonical frame (one row per /hil/state sample).
 
     Other topics are joined on the stamp: exactly when their stamps are the state's, else
@@ -691,8 +773,10 @@ def read_flight(path: str | os.PathLike[str], columns: Iterable[str] | None = No
     A topic absent from the file is absent from the frame. Columns come in the order of
     :data:`hil.recording.schema.COLUMNS`, then any fields it does not know. ``columns``: only
     these columns (and ``t``) are decoded and framed, and only their topics are checked.
+    ``spill``: the decoded columns of the flight topics live in temporary files, mapped (a
+    recording too long to hold whole; :class:`Spill`, :meth:`Flight.release`).
     """
-    scan = _scan(path, None if columns is None else frozenset(columns))
+    scan = _scan(path, None if columns is None else frozenset(columns), spill)
     assert scan.salvage is not None
     start_ns = _start_ns(scan)
     t_state, state = _decode_topic(scan, STATE_TOPIC)
@@ -714,10 +798,14 @@ def read_flight(path: str | os.PathLike[str], columns: Iterable[str] | None = No
             frame = frame.set_sorted(_STAMP).join_asof(
                 other.set_sorted(_STAMP), on=_STAMP, strategy="backward"
             )
-    t = (t_state - start_ns) / NS_PER_S
+    t = np.empty(t_state.size)  # (t_state - start_ns) / NS_PER_S, without an int64 copy
+    np.subtract(t_state, start_ns, out=t, casting="unsafe")
+    t /= NS_PER_S
     frame = frame.drop(_STAMP).insert_column(0, pl.Series("t", t, dtype=pl.Float64))
     known = [c for c in COLUMNS if c in frame.columns]
     frame = frame.select(known + [c for c in frame.columns if c not in COLUMNS])
+    if scan.spill is not None:
+        scan.spill.release()
     return Flight(
         frame=frame,
         events=_events(scan, start_ns),
@@ -727,6 +815,7 @@ def read_flight(path: str | os.PathLike[str], columns: Iterable[str] | None = No
         channel_topics={cid: set(names) for cid, names in scan.channel_topics.items()},
         channel_messages=scan.message_counts(),
         topics=topics,
+        spill=scan.spill,
     )
 
 
