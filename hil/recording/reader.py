@@ -143,9 +143,16 @@ class Spill:
         aligned), zeros until written."""
         page_rows = mmap.PAGESIZE // 8
         stride = -(-max(rows, 1) // page_rows) * page_rows
+        size = stride * max(count, 1) * 8
         with tempfile.TemporaryFile(prefix="hil-columns-") as f:
-            f.truncate(stride * max(count, 1) * 8)
-            mapped = mmap.mmap(f.fileno(), stride * max(count, 1) * 8)
+            try:  # the blocks reserved now: a full disk is this error, not a SIGBUS later
+                os.posix_fallocate(f.fileno(), 0, size)
+            except OSError as exc:
+                raise RecordingError(
+                    f"no room for {size / 1e6:.0f} MB of decoded columns in "
+                    f"{tempfile.gettempdir()} ({exc.strerror}); set TMPDIR to a roomier folder"
+                ) from None
+            mapped = mmap.mmap(f.fileno(), size)
         self._maps.append(mapped)
         block = np.frombuffer(mapped, dtype=np.float64).reshape(max(count, 1), stride).T
         return block[:rows, :count]
@@ -607,6 +614,8 @@ def _scan(
                     chunk = _chunk(body)
                     try:
                         _scan_chunk(scan, _decompress(chunk))
+                    except RecordingError:  # ours (no room for the spill), not the chunk's
+                        raise
                     except Exception:  # framing intact, content bad: skip this chunk
                         corrupt += 1
                 elif opcode == Opcode.SCHEMA:
@@ -629,6 +638,8 @@ def _scan(
                     if complete:
                         pos += len(MCAP_MAGIC)
                     break
+            except RecordingError:
+                raise
             except Exception as exc:  # a record that does not parse: stop before it
                 failure = f"bad {Opcode(opcode).name.lower()} record ({exc})"
                 break

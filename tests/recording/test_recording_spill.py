@@ -10,7 +10,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from hil.recording import read_flight, write_flight
+from hil.recording import RecordingError, read_flight, write_flight
 from tests.recording.conftest import random_columns
 from tests.recording.test_recording_chunked_read import _mixed_recording
 
@@ -80,3 +80,22 @@ def test_released_pages_leave_the_process_and_read_back(tmp_path: Path) -> None:
     assert touched - released >= 0.9 * size_kib
     assert finite == [int(np.isfinite(expected.frame[n].to_numpy()).sum()) for n in names]
     _same_bits(expected.frame, flight.frame)
+
+
+def test_no_room_for_the_spill_is_a_one_line_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A temporary folder without room (the reservation refused, as a full disk refuses it) is
+    a RecordingError naming the folder and the size, before any column is written."""
+    import errno
+    import os
+
+    path = tmp_path / "f.mcap"
+    write_flight(path, random_columns(3000))
+
+    def full(fd: int, offset: int, size: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    with pytest.raises(RecordingError, match=r"no room for \d+ MB of decoded columns in .*TMPDIR"):
+        read_flight(path, ["x"], spill=True)
