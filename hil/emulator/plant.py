@@ -599,7 +599,13 @@ class PlantEmulator:
             self.t0_ns = self.bus.now_ns()
         self.status = "flying"
         self._heartbeats.close()  # only the preflight needs them (fewer callbacks in flight)
-        self.event("flight_start", f"{'lockstep' if self.lockstep else 'realtime'} flight starts")
+        # stamped t0 itself: t = 0 of every process (the recording's, the controller's), so
+        # that the frames' times, t0 + k h, are on the plant's step grid in real time too
+        self.event(
+            "flight_start",
+            f"{'lockstep' if self.lockstep else 'realtime'} flight starts",
+            t_ns=self.t0_ns,
+        )
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> None:
         """Fly the scenario's duration (after :meth:`preflight`); ``should_stop`` (checked every
@@ -932,14 +938,17 @@ class PlantEmulator:
             _, key, msg = self._truth.popleft()
             self.bus.publish(key, msg)
 
-    def event(self, kind: str, detail: str = "", values: tuple[float, ...] = ()) -> None:
+    def event(
+        self, kind: str, detail: str = "", values: tuple[float, ...] = (), t_ns: int | None = None
+    ) -> None:
         """Publish an Event stamped on the flight clock: the plant's time in lockstep (the bus
         clock), the bus's wall clock in real time (every other process stamps its events with
         it, so a cause is never stamped after its effect because the plant's step count lags
-        the wall by a late step)."""
+        the wall by a late step); or at ``t_ns`` (bus time, not later than now)."""
         cls = message_class(keys.EVENT)
         flying = self.status != "preflight"
-        t_ns = self.t_ns() if flying and self.lockstep else self.bus.now_ns()
+        if t_ns is None:
+            t_ns = self.t_ns() if flying and self.lockstep else self.bus.now_ns()
         msg = cls(
             stamp=msgs.time_msg(t_ns),
             kind=kind,
