@@ -22,8 +22,11 @@ from hil.errors import UserError, user_error_code
 from hil.model.params import PlantParams
 
 if TYPE_CHECKING:
+    from analysis.checks import Outside
     from analysis.columns import FlightColumns
     from analysis.ingest.profile import Profile
+    from analysis.metrics import WindowMetrics
+    from analysis.phases import Interval, Window
 
 
 class AnalysisError(UserError):
@@ -195,12 +198,12 @@ class Analysis:
 
 def _position_axes(
     columns: FlightColumns,
-    win: Any,
-    windows: list[Any],
-    stale: list[tuple[float, float]],
+    win: Window,
+    windows: list[WindowMetrics],
+    stale: list[Interval],
     same: np.ndarray | None = None,
     present: np.ndarray | None = None,
-) -> list[Any]:
+) -> list[Outside]:
     """Each position axis's setpoint check (:func:`analysis.checks.setpoint_outside`) and
     errors over ``windows``, the rows in ``stale`` left out; with ``same`` and ``present``,
     also where the positions repeat and where any setpoint is present. Each axis's position
@@ -209,7 +212,7 @@ def _position_axes(
     from analysis.metrics import error_of
 
     t = columns.t
-    outside = []
+    outside: list[Outside] = []
     for a in checks.POSITION:
         has_p, has_d = a in columns.names, f"{a}_d" in columns.names
         p = d = None
