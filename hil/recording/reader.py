@@ -250,6 +250,7 @@ class _Scan:
     # runs of message records (their bytes) waiting to be decoded into ``decoded``, per channel
     pending: dict[int, list[np.ndarray]] = field(default_factory=dict)
     pending_bytes: int = 0
+    counted: dict[int, int] = field(default_factory=dict)  # messages of channels not kept
     shapes: dict[int, _Shape] = field(default_factory=dict)  # chunk shapes seen, by length
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     salvage: Salvage | None = None
@@ -264,6 +265,8 @@ class _Scan:
 
     def message_counts(self) -> dict[int, int]:
         counts = {cid: sink.n for cid, sink in self.decoded.items()}
+        for cid, n in self.counted.items():
+            counts[cid] = counts.get(cid, 0) + n
         for cid, blocks in self.payloads.items():
             counts[cid] = counts.get(cid, 0) + sum(b.shape[0] for b in blocks)
         return counts
@@ -299,8 +302,12 @@ class _Scan:
             self.spill.release()
 
     def _keep_payloads(self, channel_id: int, records: np.ndarray) -> None:
-        """Keep the payloads of equal-size message records (their bytes, flat) as a block."""
+        """Keep the payloads of equal-size message records (their bytes, flat) as a block; of a
+        channel not kept (:meth:`keeps`), only count them."""
         size = 9 + int(records[1:9].view("<u8")[0])
+        if not self.keeps(channel_id):
+            self.counted[channel_id] = self.counted.get(channel_id, 0) + records.size // size
+            return
         block = records.reshape(-1, size)[:, 9 + _MESSAGE_HEAD_BYTES :].copy()  # not the chunk's
         self.payloads.setdefault(channel_id, []).append(block)
 
@@ -321,7 +328,8 @@ class _Scan:
             return None
         fields = range(len(layout.fields))
         keep = tuple(k for k in fields if self.wants(channel.topic, layout.fields[k]))
-        stamps = bool(keep) or channel.topic == STATE_TOPIC or channel.topic not in FIXED_TOPICS
+        stamps = bool(keep) or channel.topic == STATE_TOPIC
+        stamps = stamps or (channel.topic not in FIXED_TOPICS and self.columns is None)
         # the summary's count, bounded by what the file can hold (a damaged count is a hint)
         capacity = min(
             self.capacity.get(channel_id, 0),
@@ -332,8 +340,19 @@ class _Scan:
         return sink
 
     def wants(self, topic: str, name: str) -> bool:
-        """Whether a field of a topic is decoded (every field of a topic not a flight topic)."""
-        return self.columns is None or topic not in FIXED_TOPICS or name in self.columns
+        """Whether a field of a topic is decoded: with ``columns``, the flight topics' fields
+        asked for; without, every field of every topic."""
+        if self.columns is None:
+            return True
+        return topic in FIXED_TOPICS and name in self.columns
+
+    def keeps(self, channel_id: int) -> bool:
+        """Whether a channel's payloads are kept: with ``columns`` (a frame is read), only the
+        flight topics' and the events' (the others, a bench's raw bus samples, are counted)."""
+        if self.columns is None:
+            return True
+        channel = self.channels.get(channel_id)
+        return channel is None or channel.topic in FIXED_TOPICS or channel.topic == EVENTS_TOPIC
 
     def topic_ids(self, topic: str) -> list[int]:
         """The channel ids of a topic; RecordingError naming the topics there are if none."""

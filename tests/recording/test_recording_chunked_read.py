@@ -184,3 +184,26 @@ def test_events_and_bus_samples_are_kept_as_bytes(tmp_path: Path) -> None:
     events = read_topic(path, EVENTS_TOPIC)
     assert events["kind"].to_list() == ["note"] * events.height
     assert isinstance(read_flight(path).events[0], Event)
+
+
+def test_a_read_of_some_columns_counts_the_raw_bus_samples_without_keeping_them(
+    tmp_path: Path,
+) -> None:
+    """Reading columns (what ``hil analyze`` does) keeps the events' payloads but not the raw
+    bus samples (a long bench recording's largest part): the frame, the events and every
+    channel's message count are those of the read of everything."""
+    from hil.recording.reader import _scan
+
+    path = tmp_path / "mixed.mcap"
+    _mixed_recording(path)
+    everything = read_flight(path)
+    some = read_flight(path, ["x", "x_d", "thrust"])
+    assert some.channel_messages == everything.channel_messages
+    assert some.events == everything.events
+    for name in some.frame.columns:
+        assert _bits(some.frame[name].to_numpy()) == _bits(everything.frame[name].to_numpy())
+    bus = [cid for cid, topics in everything.channel_topics.items() if "/bus/raw" in topics]
+    assert bus and all(everything.channel_messages[cid] > 0 for cid in bus)
+    kept = _scan(path, frozenset(["x"])).payloads
+    assert not any(cid in kept for cid in bus)
+    assert any(cid in _scan(path).payloads for cid in bus)
