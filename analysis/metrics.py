@@ -86,26 +86,18 @@ def error_of(value: np.ndarray, setpoint: np.ndarray) -> ValuesOf:
 
 
 def flight_metrics(frame: pl.DataFrame) -> dict[str, float]:
-    """Table II and Table III metrics of one flight (keys: METRIC_KEYS, where computable)."""
+    """Table II and Table III metrics of one flight (keys: METRIC_KEYS, where computable):
+    :class:`WindowMetrics` over every row the metrics take (module docstring)."""
     from analysis.columns import FlightColumns
+    from analysis.phases import Window
 
     cols = FlightColumns(frame)
     pm = cols.get("payload_mode")[0] if "payload_mode" in cols.names else None
-    rows = metric_rows(cols.t, pm)
-    out: dict[str, float] = {}
-    for axis in ("x", "y"):
-        if f"theta_{axis}" in cols.names:
-            m = max_rms(rows, degrees_of(*cols.get(f"theta_{axis}")))
-            if m.n:
-                out[f"theta_{axis}_max_deg"] = m.max
-                out[f"theta_{axis}_rms_deg"] = m.rms
-    for axis in ("x", "y", "z", "l"):
-        if {axis, f"{axis}_d"} <= cols.names:
-            m = max_rms(rows, error_of(*cols.get(axis, f"{axis}_d")))
-            if m.n:
-                out[f"e_{axis}_max"] = m.max
-                out[f"e_{axis}_rms"] = m.rms
-    return {k: out[k] for k in METRIC_KEYS if k in out}
+    whole = WindowMetrics(
+        Window("every row", [(-math.inf, math.inf)]), cols.t, metric_rows(cols.t, pm)
+    )
+    add_window_metrics([whole], cols)
+    return {k: whole.metrics[k] for k in METRIC_KEYS if k in whole.metrics}
 
 
 # The paper's printed values (Exp I-T1): Table II per controller, Table III for the proposed one.
