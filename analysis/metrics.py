@@ -17,9 +17,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import polars as pl
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    import polars as pl
+
     from analysis.columns import FlightColumns
     from analysis.ingest.profile import AlignmentSettings
     from analysis.phases import Window
@@ -85,9 +88,10 @@ def error_of(value: np.ndarray, setpoint: np.ndarray) -> ValuesOf:
     return lambda a, b: value[a:b] - setpoint[a:b]
 
 
-def flight_metrics(frame: pl.DataFrame) -> dict[str, float]:
+def flight_metrics(frame: pl.DataFrame | Mapping[str, np.ndarray]) -> dict[str, float]:
     """Table II and Table III metrics of one flight (keys: METRIC_KEYS, where computable):
-    :class:`WindowMetrics` over every row the metrics take (module docstring)."""
+    :class:`WindowMetrics` over every row the metrics take (module docstring). ``frame``: the
+    flight's frame or its columns as arrays (a simulated flight's, without polars)."""
     from analysis.columns import FlightColumns
     from analysis.phases import Window
 
@@ -162,6 +166,8 @@ def metrics_lines(m: dict[str, float]) -> list[str]:
 
 def metrics_frame(rows: list[tuple[str, dict[str, float]]]) -> pl.DataFrame:
     """One row per flight (column ``flight``), one column per metric (null where absent)."""
+    import polars as pl
+
     data: dict[str, list[object]] = {"flight": [label for label, _ in rows]}
     for key in METRIC_KEYS:
         data[key] = [m.get(key) for _, m in rows]

@@ -52,3 +52,16 @@ def test_analyzing_a_ulog_imports_no_compiled_model_nor_other_formats(real_data:
         f"    assert main(['analyze', {str(ulog)!r}]) == 0"
     )
     assert _heavy_loaded(code) == ["numpy", "polars"]
+
+
+def test_hil_sim_imports_neither_polars_nor_the_drivers_libraries(tmp_path: Path) -> None:
+    """``hil sim`` needs numpy and numba (whose first use imports scipy for its BLAS check);
+    its metrics take the flight's arrays, and the flight loop's PX4 mapping comes without
+    pymavlink."""
+    out = tmp_path / "flight.mcap"
+    code = (
+        "import contextlib, io\nfrom hil.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        f"    assert main(['sim', 'exp1_t1', '--out', {str(out)!r}]) == 0"
+    )
+    assert _heavy_loaded(code) == ["numba", "numpy", "scipy"]

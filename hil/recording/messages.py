@@ -131,20 +131,34 @@ FIXED_TOPICS: dict[str, FixedLayout] = {
 ALL_TOPICS = (*FIXED_TOPICS, EVENTS_TOPIC)
 
 
-@lru_cache(maxsize=1)
-def typestore() -> Typestore:
-    """The one rosbags typestore of the project: the standard ROS 2 (Humble) messages the bus
-    carries (geometry_msgs, sensor_msgs, std_msgs, builtin_interfaces ...) plus every hil_msgs
-    type; the bus codec and the recordings both serialize through it."""
-    store = get_typestore(Stores.ROS2_HUMBLE)
+def _with_hil_msgs(store: Typestore) -> Typestore:
+    """``store`` with every hil_msgs type registered."""
     for name in msg_names():
         store.register(get_types_from_msg(msg_text(name), ros_type(name)))
     return store
 
 
+@lru_cache(maxsize=1)
+def typestore() -> Typestore:
+    """The one rosbags typestore of the bus: the standard ROS 2 (Humble) messages it carries
+    (geometry_msgs, sensor_msgs, std_msgs, builtin_interfaces ...) plus every hil_msgs type;
+    the bus codec and a bench recording's bus samples serialize through it."""
+    return _with_hil_msgs(get_typestore(Stores.ROS2_HUMBLE))
+
+
+@lru_cache(maxsize=1)
+def _event_typestore() -> Typestore:
+    """builtin_interfaces/Time and the hil_msgs types alone: all that a recording's events
+    need, built in a third of the time of the bus's whole store (which ``hil sim`` has no
+    other use for)."""
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(TIME_MSG, TIME_TYPE_FULL))
+    return _with_hil_msgs(store)
+
+
 def encode_event(t_ns: int, kind: str, detail: str, values: tuple[float, ...]) -> bytes:
     """CDR payload of a hil_msgs/msg/Event (through rosbags' serializer)."""
-    store = typestore()
+    store = _event_typestore()
     time_cls = store.types[TIME_TYPE_FULL]
     event_cls = store.types[ros_type(EVENT_MSG)]
     sec, nanosec = divmod(int(t_ns), 1_000_000_000)
@@ -159,6 +173,6 @@ def encode_event(t_ns: int, kind: str, detail: str, values: tuple[float, ...]) -
 
 def decode_event(payload: bytes) -> tuple[int, str, str, tuple[float, ...]]:
     """(stamp ns, kind, detail, values) of a hil_msgs/msg/Event CDR payload."""
-    msg: Any = typestore().deserialize_cdr(payload, ros_type(EVENT_MSG))
+    msg: Any = _event_typestore().deserialize_cdr(payload, ros_type(EVENT_MSG))
     t_ns = int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
     return t_ns, str(msg.kind), str(msg.detail), tuple(float(v) for v in msg.values)

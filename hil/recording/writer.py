@@ -163,23 +163,10 @@ class FlightWriter:
                 f"no fixed-layout topic {topic!r}; fixed-layout topics: {', '.join(FIXED_TOPICS)}"
             )
         t, v = check_rows(layout, t_ns, values)
-        n = t.shape[0]
-        if n == 0:
+        if t.shape[0] == 0:
             return
-        channel_id = self._channel_id(topic, layout.type_name)
-        self._check_stamps(topic, channel_id, t)
-        dtype = self._record_dtypes[topic]
-        records = np.empty(n, dtype=dtype)
-        records["opcode"] = Opcode.MESSAGE
-        records["length"] = dtype.itemsize - 9
-        records["channel_id"] = channel_id
-        seq0 = self._sequence[channel_id]
-        records["sequence"] = (seq0 + np.arange(n, dtype=np.int64)) % 2**32
-        records["log_time"] = t
-        records["publish_time"] = t
-        encode_into(records["payload"], layout, t, v)
-        self._sequence[channel_id] = (seq0 + n) % 2**32
-        self._add_records(channel_id, t, records.view(np.uint8).reshape(n, dtype.itemsize))
+        channel_id, records = self._message_records(topic, layout, t, v)
+        self._add_records(channel_id, t, records)
 
     def write_event(
         self, t_ns: int, kind: str, detail: str = "", values: Sequence[float] = ()
@@ -286,6 +273,10 @@ class FlightWriter:
         event_stamps = [_event_stamp(e, self.start_ns) for e in event_list]
         row_bytes = sum(self._row_bytes(topic) for topic, _ in groups)
         per_chunk = max(1, CHUNK_SIZE_BYTES // max(1, row_bytes))
+        # Every topic's records are made at once (the checks and the fill cost the same for 5
+        # rows as for 5000), after the first block's events (so the channels are numbered in
+        # the order they first appear), then cut into blocks of one chunk each.
+        topics: list[tuple[int, np.ndarray]] | None = None
         k_event = 0
         i0 = 0
         while i0 < n:
@@ -297,8 +288,13 @@ class FlightWriter:
                 e = event_list[k_event]
                 self.write_event(event_stamps[k_event], e.kind, e.detail, e.values)
                 k_event += 1
-            for topic, values in groups:
-                self.write_rows(topic, stamps[i0:i1], values[i0:i1])
+            if topics is None:
+                topics = [
+                    self._message_records(topic, FIXED_TOPICS[topic], stamps, values)
+                    for topic, values in groups
+                ]
+            for channel_id, records in topics:
+                self._add_records(channel_id, stamps[i0:i1], records[i0:i1])
             i0 = i1
         for stamp, e in zip(event_stamps[k_event:], event_list[k_event:], strict=True):
             self.write_event(stamp, e.kind, e.detail, e.values)
@@ -399,6 +395,27 @@ class FlightWriter:
         self._sequence[channel.id] = 0
         self._counts[channel.id] = 0
         return channel.id
+
+    def _message_records(
+        self, topic: str, layout: FixedLayout, t: np.ndarray, values: np.ndarray
+    ) -> tuple[int, np.ndarray]:
+        """(channel id, the message records of n checked rows as (n, record size) bytes): the
+        stamps checked and counted, the sequence numbers taken."""
+        n = t.shape[0]
+        channel_id = self._channel_id(topic, layout.type_name)
+        self._check_stamps(topic, channel_id, t)
+        dtype = self._record_dtypes[topic]
+        records = np.empty(n, dtype=dtype)
+        records["opcode"] = Opcode.MESSAGE
+        records["length"] = dtype.itemsize - 9
+        records["channel_id"] = channel_id
+        seq0 = self._sequence[channel_id]
+        records["sequence"] = (seq0 + np.arange(n, dtype=np.int64)) % 2**32
+        records["log_time"] = t
+        records["publish_time"] = t
+        encode_into(records["payload"], layout, t, values)
+        self._sequence[channel_id] = (seq0 + n) % 2**32
+        return channel_id, records.view(np.uint8).reshape(n, dtype.itemsize)
 
     def _row_bytes(self, topic: str) -> int:
         return int(_record_dtype(FIXED_TOPICS[topic]).itemsize)

@@ -188,14 +188,10 @@ def fly_batch(
             nr = int(LI[j, kernel.LI_NREC])
             rows = REC[j, :nr]
             ref = refs_r[ref_idx[j]][:nr]
-            import polars as pl
-
-            frame = pl.DataFrame(
-                {
-                    **{c: rows[:, k] for k, c in enumerate(REC_COLUMNS)},
-                    "x_d": ref[:, 0], "y_d": ref[:, 1], "z_d": ref[:, 2], "l_d": ref[:, 3],
-                }
-            )  # fmt: skip
+            columns = {
+                **{c: rows[:, k] for k, c in enumerate(REC_COLUMNS)},
+                "x_d": ref[:, 0], "y_d": ref[:, 1], "z_d": ref[:, 2], "l_d": ref[:, 3],
+            }  # fmt: skip
             status, reason = kernel.STOPS[int(LI[j, kernel.LI_CODE])]
             reason = reason or f"ran {sc.duration_s:g} s"
             events = [kernel.event_of(EV[j, e]) for e in range(int(LI[j, kernel.LI_NEV]))]
@@ -209,7 +205,7 @@ def fly_batch(
                 t_end=float(rows[-1, 0]),
                 final_state=xf,
                 final_error=xf[0:4] - sc.p_d,
-                metrics=flight_metrics(frame),
+                metrics=flight_metrics(columns),
                 landing=landing_summary(events),
                 events=events,
                 counts=counts,

@@ -12,15 +12,18 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 import numpy as np
-import polars as pl
 
 from hil import __version__
 from hil.recording import FlightWriter
 from hil.recording.messages import Event
 from hil.scenario.loader import Scenario
 from hil.sim.simulator import SimResult, simulate
+
+if TYPE_CHECKING:
+    import polars as pl
 
 
 def flight_metadata(
@@ -166,4 +169,6 @@ def write_sim_result(path: str | Path, result: SimResult, *, force: bool = True)
     with SimRecording(path, result.scenario, result.controller, result.seed, force=force) as rec:
         rec.append(result.columns, result.events)
         rec.finish(*sim_outcome(result))
+    import polars as pl
+
     return pl.DataFrame(result.columns)

@@ -45,8 +45,6 @@ def run_sim(
     first free ``..._<k>.mcap``) is checked before the flight: an existing ``out`` without
     ``force``, or a path that cannot be written, is a RecordingPathError (exit 2).
     """
-    import polars as pl
-
     from analysis.metrics import flight_metrics
     from hil.recording import recording_path
     from hil.sim.record import SimRecording, sim_outcome, simulate_recorded
@@ -69,7 +67,6 @@ def run_sim(
     with SimRecording(path, scenario, name, seed, force=force) as recording:
         result = simulate_recorded(recording, scenario, name, seed=seed, progress=progress)
         recording.finish(*sim_outcome(result))
-    frame = pl.DataFrame(result.columns)
     summary: dict[str, Any] = {
         "status": result.status.value,
         "reason": result.reason,
@@ -79,7 +76,7 @@ def run_sim(
         "log": str(path),
         "duration_s": result.t_end,
         "final_error": [float(v) for v in result.final_error],
-        "metrics": flight_metrics(frame),
+        "metrics": flight_metrics(result.columns),
         "events": [{"t": e.t, "kind": e.kind, "detail": e.detail} for e in result.events],
         "counts": result.counts,
     }

@@ -166,6 +166,7 @@ def test_batch_flight_is_the_sim_flight(
     np.testing.assert_array_equal(b.final_state, single.final_state)
     assert b.t_end == single.t_end
     assert b.metrics == flight_metrics(pl.DataFrame(single.columns))
+    assert b.metrics == flight_metrics(single.columns)  # the arrays themselves, as `hil sim`
     assert b.landing == single.landing()
     firsts: dict[str, Any] = {}
     for e in single.events:
