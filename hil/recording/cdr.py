@@ -66,10 +66,15 @@ def split_stamps(t_ns: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 
 
 def encode_into(
-    out: np.ndarray, layout: FixedLayout, t_ns: npt.ArrayLike, values: np.ndarray
+    out: np.ndarray,
+    layout: FixedLayout,
+    t_ns: npt.ArrayLike,
+    values: np.ndarray,
+    stamps: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
-    """Fill ``out`` (structured array of ``layout.dtype``) with the payloads of the rows."""
-    sec, nanosec = split_stamps(t_ns)
+    """Fill ``out`` (structured array of ``layout.dtype``) with the payloads of the rows;
+    ``stamps``: ``split_stamps(t_ns)`` already made (topics sharing their stamps)."""
+    sec, nanosec = split_stamps(t_ns) if stamps is None else stamps
     out["encapsulation"] = np.frombuffer(ENCAPSULATION_CDR_LE, dtype=np.uint8)
     out["sec"] = sec
     out["nanosec"] = nanosec

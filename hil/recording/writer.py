@@ -289,8 +289,11 @@ class FlightWriter:
                 self.write_event(event_stamps[k_event], e.kind, e.detail, e.values)
                 k_event += 1
             if topics is None:
+                if groups:
+                    _check_order(groups[0][0], stamps, True)
+                split = split_stamps(stamps)
                 topics = [
-                    self._message_records(topic, FIXED_TOPICS[topic], stamps, values)
+                    self._message_records(topic, FIXED_TOPICS[topic], stamps, values, split)
                     for topic, values in groups
                 ]
             for channel_id, records in topics:
@@ -397,13 +400,19 @@ class FlightWriter:
         return channel.id
 
     def _message_records(
-        self, topic: str, layout: FixedLayout, t: np.ndarray, values: np.ndarray
+        self,
+        topic: str,
+        layout: FixedLayout,
+        t: np.ndarray,
+        values: np.ndarray,
+        stamps: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[int, np.ndarray]:
         """(channel id, the message records of n checked rows as (n, record size) bytes): the
-        stamps checked and counted, the sequence numbers taken."""
+        stamps checked and counted, the sequence numbers taken. ``stamps``: ``t`` already
+        checked in order and split into (sec, nanosec), for topics that share their stamps."""
         n = t.shape[0]
         channel_id = self._channel_id(topic, layout.type_name)
-        self._check_stamps(topic, channel_id, t)
+        self._check_stamps(topic, channel_id, t, ordered=stamps is not None)
         dtype = self._record_dtypes[topic]
         records = np.empty(n, dtype=dtype)
         records["opcode"] = Opcode.MESSAGE
@@ -413,20 +422,21 @@ class FlightWriter:
         records["sequence"] = (seq0 + np.arange(n, dtype=np.int64)) % 2**32
         records["log_time"] = t
         records["publish_time"] = t
-        encode_into(records["payload"], layout, t, values)
+        encode_into(records["payload"], layout, t, values, stamps)
         self._sequence[channel_id] = (seq0 + n) % 2**32
         return channel_id, records.view(np.uint8).reshape(n, dtype.itemsize)
 
     def _row_bytes(self, topic: str) -> int:
         return int(_record_dtype(FIXED_TOPICS[topic]).itemsize)
 
-    def _check_stamps(self, topic: str, channel_id: int, t: np.ndarray) -> None:
-        """Stamps >= 0; non-decreasing per topic, except for events (their own stamps)."""
-        if t[0] < 0:
-            raise ValueError(f"{topic}: stamps must be >= 0 ns (MCAP log time), got {t[0]}")
+    def _check_stamps(
+        self, topic: str, channel_id: int, t: np.ndarray, ordered: bool = False
+    ) -> None:
+        """Stamps >= 0; non-decreasing per topic, except for events (their own stamps).
+        ``ordered``: the caller has checked that ``t`` is (:func:`_check_order`)."""
+        if not ordered:
+            _check_order(topic, t, topic != EVENTS_TOPIC)
         if topic != EVENTS_TOPIC:
-            if t.shape[0] > 1 and np.any(np.diff(t) < 0):
-                raise ValueError(f"{topic}: stamps must be non-decreasing")
             last = self._last_stamp.get(channel_id)
             if last is not None and t[0] < last:
                 raise ValueError(f"{topic}: stamp {t[0]} ns is before the previous one, {last} ns")
@@ -434,7 +444,7 @@ class FlightWriter:
         n = t.shape[0]
         self._counts[channel_id] += n
         self._message_count += n
-        lo, hi = int(t.min()), int(t.max())
+        lo, hi = (int(t[0]), int(t[-1])) if ordered else (int(t.min()), int(t.max()))
         if self._time_range is not None:
             lo, hi = min(lo, self._time_range[0]), max(hi, self._time_range[1])
         self._time_range = (lo, hi)
@@ -590,6 +600,14 @@ def _event_stamp(event: Event, start_ns: int) -> int:
     return start_ns + round(event.t * NS_PER_S)
 
 
+def _check_order(topic: str, t: np.ndarray, sorted_: bool) -> None:
+    """Stamps >= 0 and, if ``sorted_``, non-decreasing; else a ValueError naming the topic."""
+    if t[0] < 0:
+        raise ValueError(f"{topic}: stamps must be >= 0 ns (MCAP log time), got {t[0]}")
+    if sorted_ and t.shape[0] > 1 and np.any(t[1:] < t[:-1]):
+        raise ValueError(f"{topic}: stamps must be non-decreasing")
+
+
 def _column_groups(
     columns: Mapping[str, npt.ArrayLike], start_ns: int
 ) -> tuple[np.ndarray, list[tuple[str, np.ndarray]]]:
@@ -615,13 +633,11 @@ def _column_groups(
                 f"{topic}: columns {', '.join(present)} given but {', '.join(missing)} missing "
                 "(a topic is written only whole; fill gaps with NaN)"
             )
-        values = np.empty((n, len(layout.fields)), dtype=np.float64)
-        for k, name in enumerate(layout.fields):
-            col = np.asarray(columns[name], dtype=np.float64)
+        cols = [np.asarray(columns[name]) for name in layout.fields]
+        for name, col in zip(layout.fields, cols, strict=True):
             if col.shape != (n,):
                 raise ValueError(f"column {name!r} has shape {col.shape}, expected ({n},) like 't'")
-            values[:, k] = col
-        groups.append((topic, values))
+        groups.append((topic, np.array(cols, dtype=np.float64).T))  # (n, N), one copy
         used.update(layout.fields)
     unknown = [c for c in columns if c not in used]
     if unknown:
