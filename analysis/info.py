@@ -38,11 +38,12 @@ def _topic(name: str, stamps_s: np.ndarray, msgtype: str | None = None) -> dict[
 def _events(
     path: Path, kind: str, options: Any
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
-    """(messages, mode changes, notes) from the flight's events, when the log reads as one."""
+    """(messages, mode changes, notes) from the flight's events, when the log reads as one
+    (no column but the stamps decoded: one of our recordings costs its events, not its rows)."""
     from analysis.commands import load
 
     try:
-        flight = load(path, options)
+        flight = load(path, options, columns=())
     except Exception as exc:  # a log `hil analyze` cannot use may still have topics to list
         from hil.errors import user_error_code
 

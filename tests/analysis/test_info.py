@@ -119,3 +119,34 @@ def test_bag_info_lists_topics_with_types_and_rates(
     assert odo["type"] == "px4_msgs/msg/VehicleOdometry" and odo["count"] == 250
     assert odo["rate_hz"] == pytest.approx(50.0, rel=0.01)
     assert [e["mode"] for e in data["events"] if "mode" in e] == ["POSCTL", "OFFBOARD"]
+
+
+def test_our_recording_info_lists_its_topics_and_every_event(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Its events read with the stamps alone (no column decoded) are those of a full read."""
+    import numpy as np
+
+    from hil.recording import FIXED_TOPICS, STATE_TOPIC, read_flight, write_flight
+    from hil.recording.messages import Event
+
+    n = 2001  # 20 s at 100 Hz
+    columns = {"t": np.arange(n) * 0.01}
+    for name in FIXED_TOPICS[STATE_TOPIC].fields:
+        columns[name] = np.sin(columns["t"] + len(name))
+    events = [
+        Event(0.0, "flight_start"),
+        Event(3.25, "mode", "OFFBOARD"),
+        Event(7.5, "message", "motors spun up", (6.0,)),
+        Event(12.0, "release", "relay opened"),
+    ]
+    path = tmp_path / "flight.mcap"
+    write_flight(path, columns, events, {"scenario": "made up"})
+    data = _info(capsys, path)
+    counts = [(t["name"], t["count"]) for t in data["topics"]]
+    assert counts == [("/hil/events", len(events)), (STATE_TOPIC, n)]
+    assert data["messages"] == [{"t": 7.5, "text": "motors spun up", "level": 6.0}]
+    got = [(e["t"], e.get("mode") or e["event"]) for e in data["events"]]
+    assert got == [(3.25, "OFFBOARD"), (0.0, "flight_start"), (12.0, "release")]
+    full = read_flight(path)  # every column
+    assert {(e.t, e.kind) for e in full.events} == {(e.t, e.kind) for e in events}
