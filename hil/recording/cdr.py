@@ -20,6 +20,7 @@ ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
 NS_PER_S = 1_000_000_000
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
+STAMP_NS_MAX = _INT32_MAX * NS_PER_S + NS_PER_S - 1  # the last stamp builtin_interfaces/Time holds
 
 
 @cache

@@ -20,11 +20,13 @@ writer was killed has no ``"hil_run"``.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import struct
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
+from functools import cache
 from pathlib import Path
 from typing import IO
 
@@ -48,7 +50,15 @@ from mcap.records import (
     SummaryOffset,
 )
 
-from hil.recording.cdr import NS_PER_S, FixedLayout, check_rows, encode_into, split_stamps
+from hil.recording.cdr import (
+    ENCAPSULATION_CDR_LE,
+    NS_PER_S,
+    STAMP_NS_MAX,
+    FixedLayout,
+    check_rows,
+    encode_into,
+    split_stamps,
+)
 from hil.recording.messages import (
     EVENT_MSG,
     EVENTS_TOPIC,
@@ -77,6 +87,11 @@ FLUSH_INTERVAL_NS = int(FLUSH_INTERVAL_S * NS_PER_S)
 
 ZSTD_LEVEL = 3
 _MESSAGE_HEADER_BYTES = 2 + 4 + 8 + 8  # channel_id, sequence, log_time, publish_time
+# A whole message record's head: opcode, record length, channel id, sequence, log and publish time
+_MESSAGE_RECORD_HEAD = struct.Struct("<BQHIQQ")
+# Runs of up to this many messages are framed by Python's ints, larger ones by numpy (whose cost
+# per call is the larger for a bench's few samples of a key per flush)
+_SMALL_RUN = 32
 
 
 def _record_dtype(layout: FixedLayout) -> np.dtype:
@@ -97,6 +112,12 @@ def _message_dtype(payload: npt.DTypeLike) -> np.dtype:
             ("payload", payload),
         ]
     )
+
+
+@cache
+def _payload_struct(n_fields: int) -> struct.Struct:
+    """The CDR payload of ``stamp + n_fields float64`` (:func:`hil.recording.cdr.payload_dtype`)."""
+    return struct.Struct(f"<4siI{n_fields}d")
 
 
 def _record_bytes(record: McapRecord) -> bytes:
@@ -163,7 +184,19 @@ class FlightWriter:
                 f"no fixed-layout topic {topic!r}; fixed-layout topics: {', '.join(FIXED_TOPICS)}"
             )
         t, v = check_rows(layout, t_ns, values)
-        if t.shape[0] == 0:
+        n = t.shape[0]
+        if n == 0:
+            return
+        if n <= _SMALL_RUN:  # a bench's few rows per flush: the payloads framed with struct
+            channel_id = self._channel_id(topic, layout.type_name)
+            body = _payload_struct(len(layout.fields)).pack
+            stamps = t.tolist()
+            _check_stamp_range(stamps)  # before struct packs the seconds
+            payloads = [
+                body(ENCAPSULATION_CDR_LE, *divmod(stamp, NS_PER_S), *row)
+                for stamp, row in zip(stamps, v.tolist(), strict=True)
+            ]
+            self._write_small_run(topic, channel_id, stamps, payloads, layout.size)
             return
         channel_id, records = self._message_records(topic, layout, t, v)
         self._add_records(channel_id, t, records)
@@ -226,10 +259,13 @@ class FlightWriter:
         payloads: Sequence[bytes],
     ) -> None:
         """Message records of one topic whose payloads are all of one size."""
-        split_stamps(t)  # in the int32 seconds range
         channel_id = self._channel_id(topic, type_name, msgdef)
-        self._check_stamps(topic, channel_id, t)
         n, size = len(payloads), len(payloads[0])
+        if n <= _SMALL_RUN:
+            self._write_small_run(topic, channel_id, t.tolist(), payloads, size)
+            return
+        split_stamps(t)  # in the int32 seconds range
+        self._check_stamps(topic, channel_id, t)
         dtype = _message_dtype((np.uint8, (size,)))
         records = np.empty(n, dtype=dtype)
         records["opcode"] = Opcode.MESSAGE
@@ -243,6 +279,22 @@ class FlightWriter:
         if size:
             records["payload"] = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(n, size)
         self._add_records(channel_id, t, records.view(np.uint8).reshape(n, dtype.itemsize))
+
+    def _write_small_run(
+        self, topic: str, channel_id: int, t: list[int], payloads: Sequence[bytes], size: int
+    ) -> None:
+        """:meth:`_write_run` of a few messages, the same records framed with ``struct``."""
+        _check_stamp_range(t)
+        self._check_stamps(topic, channel_id, t)
+        length = _MESSAGE_HEADER_BYTES + size
+        seq0 = self._sequence[channel_id]
+        head = _MESSAGE_RECORD_HEAD.pack
+        parts: list[bytes] = []
+        for k, (stamp, payload) in enumerate(zip(t, payloads, strict=True)):
+            parts += [head(Opcode.MESSAGE, length, channel_id, (seq0 + k) % 2**32, stamp, stamp)]
+            parts.append(payload)
+        self._sequence[channel_id] = (seq0 + len(t)) % 2**32
+        self._add_small(channel_id, t, b"".join(parts), 9 + length)
 
     def _write_one(
         self, topic: str, type_name: str, msgdef: str | None, t_ns: int, payload: bytes
@@ -430,7 +482,7 @@ class FlightWriter:
         return int(_record_dtype(FIXED_TOPICS[topic]).itemsize)
 
     def _check_stamps(
-        self, topic: str, channel_id: int, t: np.ndarray, ordered: bool = False
+        self, topic: str, channel_id: int, t: np.ndarray | list[int], ordered: bool = False
     ) -> None:
         """Stamps >= 0; non-decreasing per topic, except for events (their own stamps).
         ``ordered``: the caller has checked that ``t`` is (:func:`_check_order`)."""
@@ -441,10 +493,11 @@ class FlightWriter:
             if last is not None and t[0] < last:
                 raise ValueError(f"{topic}: stamp {t[0]} ns is before the previous one, {last} ns")
             self._last_stamp[channel_id] = int(t[-1])
-        n = t.shape[0]
+        n = len(t)
         self._counts[channel_id] += n
         self._message_count += n
-        lo, hi = (int(t[0]), int(t[-1])) if ordered else (int(t.min()), int(t.max()))
+        # in order but for events, which come one at a time
+        lo, hi = (int(t[0]), int(t[-1])) if topic != EVENTS_TOPIC else (int(min(t)), int(max(t)))
         if self._time_range is not None:
             lo, hi = min(lo, self._time_range[0]), max(hi, self._time_range[1])
         self._time_range = (lo, hi)
@@ -454,7 +507,8 @@ class FlightWriter:
     def _reset_chunk(self) -> None:
         self._buf = bytearray()
         self._chunk_t: tuple[int, int] | None = None
-        self._index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        # per channel: (stamps, offsets in the chunk) of each run of records added
+        self._index: dict[int, list[tuple[np.ndarray | list[int], np.ndarray | range]]] = {}
 
     def _add_records(self, channel_id: int, t: np.ndarray, records: np.ndarray) -> None:
         """Append message records (one per row, equal sizes) to chunks, splitting at the bound."""
@@ -480,6 +534,29 @@ class FlightWriter:
             if len(self._buf) >= CHUNK_SIZE_BYTES:
                 self._finish_chunk()
 
+    def _add_small(self, channel_id: int, t: list[int], blob: bytes, size: int) -> None:
+        """:meth:`_add_records` of a few records (``blob``, ``size`` bytes each) when they all go
+        into the chunk in progress as its loop would put them; else through it."""
+        n = len(t)
+        t_first = t[0]
+        lo, hi = (t_first, t_first) if self._chunk_t is None else self._chunk_t
+        lo, hi = min(lo, t_first), max(hi, t_first)
+        fits = (
+            hi - lo < FLUSH_INTERVAL_NS
+            and math.ceil((CHUNK_SIZE_BYTES - len(self._buf)) / size) >= n
+            and t[-1] < lo + FLUSH_INTERVAL_NS
+        )
+        if not fits:
+            records = np.frombuffer(blob, np.uint8).reshape(n, size)
+            self._add_records(channel_id, np.asarray(t, dtype=np.int64), records)
+            return
+        base = len(self._buf)
+        self._buf += blob
+        self._index.setdefault(channel_id, []).append((t, range(base, base + n * size, size)))
+        self._chunk_t = (lo, max(hi, t[-1]))
+        if len(self._buf) >= CHUNK_SIZE_BYTES:
+            self._finish_chunk()
+
     def _finish_chunk(self) -> None:
         """Compress and write the chunk in progress with its message indexes; flush the file."""
         if self._chunk_t is None:
@@ -504,10 +581,17 @@ class FlightWriter:
         parts: list[bytes] = []
         length = 0
         for channel_id, pieces in self._index.items():
-            entries = np.empty((sum(len(p[0]) for p in pieces), 2), dtype="<u8")
-            entries[:, 0] = np.concatenate([p[0] for p in pieces])
-            entries[:, 1] = np.concatenate([p[1] for p in pieces])
-            body = entries.tobytes()
+            if all(isinstance(stamps, list) for stamps, _ in pieces):  # small runs only
+                flat: list[int] = []
+                for stamps, offsets in pieces:
+                    for stamp, offset in zip(stamps, offsets, strict=True):
+                        flat += (stamp, offset)
+                body = struct.pack(f"<{len(flat)}Q", *flat)
+            else:
+                entries = np.empty((sum(len(p[0]) for p in pieces), 2), dtype="<u8")
+                entries[:, 0] = np.concatenate([p[0] for p in pieces])
+                entries[:, 1] = np.concatenate([p[1] for p in pieces])
+                body = entries.tobytes()
             header = struct.pack(
                 "<BQHI", Opcode.MESSAGE_INDEX, 2 + 4 + len(body), channel_id, len(body)
             )
@@ -600,11 +684,23 @@ def _event_stamp(event: Event, start_ns: int) -> int:
     return start_ns + round(event.t * NS_PER_S)
 
 
-def _check_order(topic: str, t: np.ndarray, sorted_: bool) -> None:
+def _check_stamp_range(t: list[int]) -> None:
+    """Stamps that builtin_interfaces/Time holds (int32 seconds), else split_stamps' error."""
+    if max(t) > STAMP_NS_MAX:
+        split_stamps(np.asarray(t, dtype=np.int64))  # raises, naming the range
+
+
+def _check_order(topic: str, t: np.ndarray | list[int], sorted_: bool) -> None:
     """Stamps >= 0 and, if ``sorted_``, non-decreasing; else a ValueError naming the topic."""
     if t[0] < 0:
         raise ValueError(f"{topic}: stamps must be >= 0 ns (MCAP log time), got {t[0]}")
-    if sorted_ and t.shape[0] > 1 and np.any(t[1:] < t[:-1]):
+    if not sorted_ or len(t) < 2:
+        return
+    if isinstance(t, np.ndarray):
+        backwards = bool(np.any(t[1:] < t[:-1]))
+    else:
+        backwards = any(b < a for a, b in itertools.pairwise(t))
+    if backwards:
         raise ValueError(f"{topic}: stamps must be non-decreasing")
 
 

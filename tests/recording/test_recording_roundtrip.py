@@ -309,3 +309,40 @@ def test_batched_bus_samples_write_the_file_one_by_one_would(tmp_path: Path) -> 
     with open(tmp_path / "bus_True.mcap", "rb") as f:
         got = [(m.log_time, m.sequence, m.data) for _, _, m in make_reader(f).iter_messages()]
     assert got == [(t, k, p) for k, (t, p) in enumerate(zip(stamps, payloads, strict=True))]
+
+
+def test_few_rows_per_call_write_the_bytes_of_one_call(tmp_path: Path) -> None:
+    """A call of up to ``_SMALL_RUN`` rows or messages is framed with ``struct`` (a bench's
+    flushes), a larger one by numpy: the file is the same either way, across the chunks'
+    size and time bounds; a small run's bad stamps get the large run's errors."""
+    from hil.bus import keys, msgs
+    from hil.bus.codec import encode
+    from hil.recording.writer import _SMALL_RUN
+
+    n = 200  # 52 kB of state records, 1 ms apart: chunks cut by size and by time
+    stamps = 5_000_000 + 1_000_000 * np.arange(n, dtype=np.int64)
+    values = np.random.default_rng(4).standard_normal((n, len(STATE_COLUMNS)))
+    values[7, 3] = np.nan
+    type_name = keys.type_of(keys.STATE_WINCH)
+    msgdef, _ = typestore().generate_msgdef(type_name, ros_version=2)
+    payloads = [encode(msgs.joint_state(int(t), ["winch"], [0.1], [0.2], [0.3])) for t in stamps]
+    files = []
+    for per_call in (n, 1, 5, _SMALL_RUN):
+        path = tmp_path / f"calls_of_{per_call}.mcap"
+        with FlightWriter(path, {"scenario": "x"}) as writer:
+            for i in range(0, n, per_call):
+                writer.write_rows(STATE_TOPIC, stamps[i : i + per_call], values[i : i + per_call])
+            for i in range(0, n, per_call):
+                part = stamps[i : i + per_call]
+                writer.write_messages("/bus/w", type_name, msgdef, part, payloads[i : i + per_call])
+        files.append(path.read_bytes())
+    assert all(f == files[0] for f in files[1:])
+    back = read_flight(tmp_path / "calls_of_1.mcap").frame
+    np.testing.assert_array_equal(back.select(STATE_COLUMNS).to_numpy(), values)
+    with FlightWriter(tmp_path / "bad.mcap") as writer:
+        with pytest.raises(ValueError, match="int32 seconds range"):
+            writer.write_rows(STATE_TOPIC, np.array([2**31 * 10**9]), values[:1])
+        with pytest.raises(ValueError, match="non-decreasing"):
+            writer.write_messages("/bus/w", type_name, msgdef, [5, 4], payloads[:2])
+        with pytest.raises(ValueError, match=">= 0 ns"):
+            writer.write_rows(STATE_TOPIC, np.array([-1, 0]), values[:2])
