@@ -340,6 +340,11 @@ class FlightWriter:
                 e = event_list[k_event]
                 self.write_event(event_stamps[k_event], e.kind, e.detail, e.values)
                 k_event += 1
+            if n <= _SMALL_RUN:  # a few rows (a streaming recording's append): framed by struct
+                for topic, values in groups:
+                    self.write_rows(topic, stamps[i0:i1], values[i0:i1])
+                i0 = i1
+                continue
             if topics is None:
                 if groups:
                     _check_order(groups[0][0], stamps, True)
