@@ -10,6 +10,7 @@ results and ``--json`` to stdout. Errors print one line on stderr; the exit code
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -550,5 +551,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
 
 
+def console_main() -> int:
+    """The ``hil`` command: :func:`main`, then every object of the process frozen out of the
+    cyclic collector, so that the interpreter's teardown does not walk them again (numba's
+    typing registries alone make ~100 000: 0.2 s of a warm ``hil sim``'s 1.4 s). Files and
+    sessions are closed by then; the process ends right after."""
+    code = main()
+    gc.freeze()
+    return code
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(console_main())

@@ -29,6 +29,7 @@ Environment: ``HIL_DEBUG=1`` prints a failing node's traceback into its log;
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import signal
@@ -366,6 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         # kill it with a signal's exit code. SIGKILL still ends a shutdown that hangs.
         for sig in NODE_STOP_SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
+        gc.freeze()  # a quicker teardown, as hil.cli.console_main's
 
 
 if __name__ == "__main__":
