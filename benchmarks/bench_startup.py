@@ -1,7 +1,8 @@
 """What a user waits for at the command line: whole-process wall time of ``hil --help``,
 ``hil sim exp1_t1`` (warm: the numba cache loaded), ``hil analyze`` of PX4's 4 MB sample ULog,
 the first ``hil sim`` and ``hil warm-up`` (compiling, with an empty numba cache), against issue
-15's targets, with the interpreter's own floor and the imports no command can avoid beside them.
+15's targets, with the interpreter's own floor and the imports no command can avoid beside them,
+and numba's own cost of a first call of any function it loads from its cache.
 
 Run: .venv/bin/python benchmarks/bench_startup.py [--repeat N] [--ulog FILE] [--no-first-run]
 The ULog defaults to ../shared/data/real/px4_pyulog_sample.ulg (skipped when absent).
@@ -71,6 +72,16 @@ def main() -> None:
         wall_times([sys.executable, "-c", "import numpy, numba"], n),
         None,
     )
+    # numba's own first call of a function it loads from its cache: it fills its typing and
+    # lowering registries (and its BLAS check imports scipy.linalg), whatever the function
+    tiny = Path(tempfile.mkdtemp())
+    (tiny / "tiny_cached.py").write_text(
+        "import numba\n\n\n@numba.njit(cache=True)\ndef one_more(x):\n    return x + 1\n"
+    )
+    first_call = [sys.executable, "-c", "import tiny_cached; tiny_cached.one_more(1)"]
+    tiny_env = {**CHILD_ENV, "PYTHONPATH": str(tiny)}
+    wall_times(first_call, 1, tiny_env)  # compiled into the cache
+    row("numba cached call (the floor)", wall_times(first_call, n, tiny_env), None)
     row("hil sim exp1_t1 (warm)", wall_times(sim, n), 0.35)
     if args.ulog.is_file():
         size_mb = args.ulog.stat().st_size / 1e6
