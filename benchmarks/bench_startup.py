@@ -78,7 +78,9 @@ def main() -> None:
     (tiny / "tiny_cached.py").write_text(
         "import numba\n\n\n@numba.njit(cache=True)\ndef one_more(x):\n    return x + 1\n"
     )
-    first_call = [sys.executable, "-c", "import tiny_cached; tiny_cached.one_more(1)"]
+    first_call = [  # then its objects frozen out of the collector, as hil's exit does
+        sys.executable, "-c", "import gc, tiny_cached; tiny_cached.one_more(1); gc.freeze()"
+    ]  # fmt: skip
     tiny_env = {**CHILD_ENV, "PYTHONPATH": str(tiny)}
     wall_times(first_call, 1, tiny_env)  # compiled into the cache
     row("numba cached call (the floor)", wall_times(first_call, n, tiny_env), None)
