@@ -432,11 +432,11 @@ def fit(
 ) -> dict[str, Any]:
     """Fitted coefficients with 95% intervals, identifiability, online comparison.
     ``progress`` gets the fraction done (the log read, then the fit)."""
-    from analysis.fit import FitError, fit_resistance
+    from analysis.fit import FIT_COLUMNS, FitError, fit_resistance
 
     report_progress = progress or (lambda _frac: None)
     report_progress(0.0)
-    flight = load(path, options)
+    flight = load(path, options, columns=FIT_COLUMNS)
     report_progress(0.3)
     missing = fit_inputs_missing(flight.frame)
     if missing:

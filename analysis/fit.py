@@ -105,6 +105,12 @@ MIN_SAMPLES = 10
 MARKER_COLUMNS = ("x_meas", "y_meas", "z_meas", "x_p_meas", "y_p_meas", "z_p_meas")
 STATE_POSITION_COLUMNS = ("x", "y", "z", "x_p", "y_p", "z_p")
 FORCE_COLUMNS = ("f", "qw", "qx", "qy", "qz", "f_l")
+ONLINE_COLUMNS = tuple(f"omega_hat_{axis}{k}" for axis in "xyzl" for k in (1, 2))  # (17)'s
+# Every column the fit reads: one of our recordings decodes only these (hil fit)
+FIT_COLUMNS = (
+    *MARKER_COLUMNS, *STATE_POSITION_COLUMNS, *FORCE_COLUMNS, "payload_mode", "tension",
+    *ONLINE_COLUMNS,
+)  # fmt: skip
 
 
 class FitError(ValueError):
@@ -567,7 +573,7 @@ def _online_comparison(
     if "payload_mode" in frame.columns:
         rows = frame.filter(pl.col("payload_mode") == 0.0)
     for axis in ("x", "y", "z", "l"):
-        c1, c2 = f"omega_hat_{axis}1", f"omega_hat_{axis}2"
+        c1, c2 = f"omega_hat_{axis}1", f"omega_hat_{axis}2"  # ONLINE_COLUMNS
         if c1 not in rows.columns or c2 not in rows.columns:
             continue
         v1, v2 = _column(rows, c1), _column(rows, c2)

@@ -300,3 +300,17 @@ def test_fragmented_short_record_calls_nothing_excited() -> None:
     assert res.n_samples < res.settings["min_samples_for_excitation"]
     assert res.not_excited == list(COEFFICIENTS)
     assert res.params.d_alpha == sc.plant.d_alpha  # the model's values are kept
+
+
+def test_the_fit_of_its_own_columns_is_the_fit_of_every_column() -> None:
+    """``hil fit`` decodes only FIT_COLUMNS of a recording: the fit of those columns alone (with
+    the online estimates, the payload mode and the tension among them) is the fit of the whole
+    frame, to the bit."""
+    from analysis.fit import FIT_COLUMNS
+
+    sc, frame = _flight("sim1_group2")
+    assert {"tension", "payload_mode", "omega_hat_l2"} <= set(frame.columns)
+    some = frame.select(["t", *(c for c in FIT_COLUMNS if c in frame.columns)])
+    assert some.width < frame.width
+    whole = _fit("sim1_group2").to_dict()
+    assert fit_resistance(some, sc.model, rng=np.random.default_rng(1)).to_dict() == whole
