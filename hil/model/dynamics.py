@@ -487,12 +487,13 @@ ADVANCE_WORK_ROWS = 7
 _TD_ROW = 6  # work[6, 0:TD_SIZE]: first touchdown of the call; work[6, 8:8+TD_SIZE]: the step's
 
 
-# The rotor model's steps (hil.model.rotors, plain arithmetic), compiled for the plant step.
-_rotor_allocate = njit(cache=True, error_model="numpy")(rotors.allocate)
-_rotor_real_thrusts = njit(cache=True, error_model="numpy")(rotors.real_thrusts)
-_rotor_lag_step = njit(cache=True, error_model="numpy")(rotors.lag_step)
-_rotor_wrench = njit(cache=True, error_model="numpy")(rotors.wrench)
-_rate_pid_step = njit(cache=True, error_model="numpy")(rotors.rate_pid_step)
+# The rotor model's steps (hil.model.rotors, plain arithmetic), compiled for the plant step and
+# for the bench's PX4 inner loop (hil.emulator.px4.coupling).
+rotor_allocate = njit(cache=True, error_model="numpy")(rotors.allocate)
+rotor_real_thrusts = njit(cache=True, error_model="numpy")(rotors.real_thrusts)
+rotor_lag_step = njit(cache=True, error_model="numpy")(rotors.lag_step)
+rotor_wrench = njit(cache=True, error_model="numpy")(rotors.wrench)
+rotor_rate_pid_step = njit(cache=True, error_model="numpy")(rotors.rate_pid_step)
 rotor_hold = njit(cache=True, error_model="numpy")(rotors.hold)
 
 
@@ -508,7 +509,7 @@ def rotor_substep(R, omega_flu, h, cmd, work):  # pragma: no cover - compiled
     held = R[rotors.R_HELD : rotors.R_HELD + 3]
     if R[rotors.R_RATE_ON] > 0.5:
         omega_frd[0], omega_frd[1], omega_frd[2] = omega_flu[0], -omega_flu[1], -omega_flu[2]
-        _rate_pid_step(
+        rotor_rate_pid_step(
             held, omega_frd, R[rotors.R_RATE_STATE : rotors.R_RATE_STATE + rotors.RATE_STATE_SIZE],
             h, R[rotors.R_KP : rotors.R_KP + 3], R[rotors.R_KI : rotors.R_KI + 3],
             R[rotors.R_KD : rotors.R_KD + 3], R[rotors.R_ILIM : rotors.R_ILIM + 3],
@@ -516,19 +517,19 @@ def rotor_substep(R, omega_flu, h, cmd, work):  # pragma: no cover - compiled
         )  # fmt: skip
     else:
         tau[0], tau[1], tau[2] = held[0], held[1], held[2]
-    saturated = _rotor_allocate(
+    saturated = rotor_allocate(
         rotors.N_ROTORS * T_max * R[rotors.R_U], tau[0], tau[1], tau[2],
         R[rotors.R_BINV : rotors.R_BINV + 16].reshape((4, 4)), T_max, demand,
     )  # fmt: skip
-    _rotor_real_thrusts(demand, T_max, R[rotors.R_CURVE], R[rotors.R_PX4FAC], target)
+    rotor_real_thrusts(demand, T_max, R[rotors.R_CURVE], R[rotors.R_PX4FAC], target)
     T = R[rotors.R_T : rotors.R_T + 4]
     if R[rotors.R_SPUN] == 0.0:  # spun up before the flight: the motors start at their target
         T[:] = target
         R[rotors.R_SPUN] = 1.0
-    _rotor_wrench(T, R[rotors.R_B : rotors.R_B + 16].reshape((4, 4)), w)
+    rotor_wrench(T, R[rotors.R_B : rotors.R_B + 16].reshape((4, 4)), w)
     cmd[C_F] = w[0]
     cmd[C_TAU], cmd[C_TAU + 1], cmd[C_TAU + 2] = w[1], -w[2], -w[3]  # FRD -> FLU
-    _rotor_lag_step(T, target, h, R[rotors.R_TAU])
+    rotor_lag_step(T, target, h, R[rotors.R_TAU])
     return saturated
 
 

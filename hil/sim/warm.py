@@ -20,9 +20,13 @@ from hil import pystack
 
 
 def _plant_step() -> None:
-    """The emulator's plant step: one RK4 step with the winch force given (hil.emulator.plant)."""
+    """The emulator's plant step: one RK4 step with the winch force given (hil.emulator.plant),
+    and one update of its PX4 stand-in's inner loop (hil.emulator.px4.coupling)."""
+    from drivers.px4.mapping import Px4Mapping
+    from hil.emulator.px4.coupling import InnerLoop
     from hil.model import dynamics as dyn
     from hil.model.disturbances import pack_gusts, pack_impulses
+    from hil.model.rotors import RateGains
     from hil.model.state import COMMAND_SIZE
     from hil.scenario import load_scenario
     from hil.sim.reference import start_state
@@ -42,6 +46,9 @@ def _plant_step() -> None:
         pack_gusts(scenario.gusts),
         np.asarray(scenario.wind, dtype=float),
     )
+    mapping = Px4Mapping.from_params(scenario.plant, scenario.px4)
+    inner = InnerLoop(mapping, scenario.rotors, RateGains(), scenario.plant.J)
+    inner.update(1e-3, mapping.u_h, np.zeros(3), np.zeros(3), True)
 
 
 def _flights() -> None:

@@ -397,6 +397,46 @@ def run_inner(inner: InnerLoop, seconds: float, throttle: float, rates=(0.0, 0.0
     return out
 
 
+def test_the_compiled_update_is_the_inner_loop_built_of_its_python_parts() -> None:
+    """InnerLoop.update (one compiled call) against the same loop composed of RateController,
+    QuadXMixer, the motors' curve and MotorLag in Python: equal to the bit, with and without
+    the rotor model, through saturation and a disarm."""
+    from hil.frames import flu_from_frd
+    from hil.model import rotors
+
+    for ro in (RotorParams(motor_tau_s=0.03), RotorParams(enabled=True, thrust_curve=0.6)):
+        mapping = Px4Mapping(G_S)
+        inner = InnerLoop(mapping, ro, RateGains(), PARAMS.J)
+        parts = InnerLoop(mapping, ro, RateGains(), PARAMS.J)  # its parts only, in Python
+        saturations = 0
+        for k in range(3000):
+            u = 0.55 + 0.6 * math.sin(k / 50.0)
+            rate_sp = np.array([4.0 * math.sin(k / 30.0), 0.5, -0.2])
+            omega = np.array([0.01, 0.2 * math.cos(k / 40.0), 0.0])
+            armed = not 1000 <= k < 1050
+            f, tau = inner.update(DT, u, rate_sp, omega, armed)
+            if not armed:
+                parts.reset()
+                assert (f, tau.tolist()) == (0.0, [0.0, 0.0, 0.0])
+                continue
+            uc = float(np.clip(u, 0.0, 1.0))
+            thrust_max = parts.mixer.thrust_max
+            f_demand = 4 * thrust_max * uc if ro.enabled else max(0.0, mapping.thrust(uc))
+            command = parts.mixer.allocate(f_demand, parts.rate.update(DT, rate_sp, omega))
+            saturations += int(parts.mixer.saturated)
+            target = command
+            if ro.enabled:
+                target = np.empty(4)
+                rotors.real_thrusts(
+                    command, thrust_max, ro.thrust_curve, ro.px4_thrust_model, target
+                )
+            f_parts, tau_frd = parts.mixer.wrench(parts.motors.update(DT, target))
+            assert f == f_parts
+            assert tau.tolist() == np.asarray(flu_from_frd(tau_frd)).tolist()
+            assert inner.motor_command.tolist() == command.tolist()
+        assert inner.saturations == saturations > 0
+
+
 def test_hover_throttle_gives_weight_and_no_torque() -> None:
     inner = make_inner()
     f, tau = run_inner(inner, 1.0, 0.56)[-1]

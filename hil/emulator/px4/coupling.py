@@ -14,9 +14,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from drivers.px4.mapping import Px4Mapping
-from hil.frames import flu_from_frd, frd_from_flu, q_ned_from_frd_from_world_flu, rotation_from_quat
+from hil.frames import frd_from_flu, q_ned_from_frd_from_world_flu, rotation_from_quat
+from hil.model import dynamics as dyn
 from hil.model import rotors as rotor_model
 from hil.model.rotors import RateGains, RotorParams
 from hil.model.state import IOMEGA, IQDOT, IZ, QUAT_WXYZ
@@ -94,9 +96,51 @@ def vehicle_thrust_max(mapping: Px4Mapping, rotors: RotorParams) -> float:
     return mapping.thrust(1.0) / 4.0
 
 
+# InnerLoop's numbers for its compiled update (_inner_update)
+_N_TMAX, _N_ROTORS, _N_CURVE, _N_PX4FAC, _N_TAU, _N_GS, _N_UH, _N_KF = range(8)
+
+
+@njit(cache=True, error_model="numpy")
+def _inner_update(
+    dt, throttle, rate_sp_frd, omega_frd, rate_state, gains, J, B_inv, B, numbers,
+    motor_command, target, thrust, work, out,
+):  # pragma: no cover - compiled  # fmt: skip
+    """:meth:`InnerLoop.update` of an armed vehicle in one compiled call, the same arithmetic in
+    the same order: the rate loop (``gains``: kp, ki, kd, i_limit rows) on ``rate_state``, the
+    mixer into ``motor_command``, the motors' curve into ``target`` (rotor model on), the lag of
+    ``thrust``; ``out`` gets (f, tau FLU). Returns whether the mixer clipped a motor.
+    ``numbers``: _N_* (thrust_max, the rotor model on, its curve, PX4's thrust model, the
+    motors' time constant, and the paper's mapping G_s, u_h, k_f); ``work``: 2 x 4 scratch."""
+    thrust_max = numbers[_N_TMAX]
+    u = min(max(throttle, 0.0), 1.0)
+    if numbers[_N_ROTORS] > 0.5:  # PX4's collective: u of the four motors' maximum
+        f_demand = rotor_model.N_ROTORS * thrust_max * u
+    else:  # Px4Mapping.thrust
+        f_demand = max(0.0, numbers[_N_GS] + (u - numbers[_N_UH]) / numbers[_N_KF])
+    tau = work[0]
+    dyn.rotor_rate_pid_step(
+        rate_sp_frd, omega_frd, rate_state, dt, gains[0], gains[1], gains[2], gains[3], J, tau
+    )
+    saturated = dyn.rotor_allocate(
+        f_demand, tau[0], tau[1], tau[2], B_inv, thrust_max, motor_command
+    )
+    if numbers[_N_ROTORS] > 0.5:
+        dyn.rotor_real_thrusts(
+            motor_command, thrust_max, numbers[_N_CURVE], numbers[_N_PX4FAC], target
+        )
+    else:
+        target[:] = motor_command
+    dyn.rotor_lag_step(thrust, target, dt, numbers[_N_TAU])
+    w = work[1]
+    dyn.rotor_wrench(thrust, B, w)
+    out[0] = w[0]
+    out[1], out[2], out[3] = w[1], -w[2], -w[3]  # flu_from_frd
+    return saturated
+
+
 class InnerLoop:
     """Throttle + FRD rate setpoint -> (f, tau_flu) through rate PID, mixer, the motors' thrust
-    curve (with the rotor model) and motor lag."""
+    curve (with the rotor model) and motor lag; the 1 kHz update is one compiled call."""
 
     def __init__(
         self,
@@ -112,6 +156,15 @@ class InnerLoop:
         self.motors = MotorLag(rotors.motor_tau_s)
         self.motor_command = np.zeros(4)  # rotor thrusts demanded of the motors (N), before lag
         self.saturations = 0  # updates whose allocation clipped a motor
+        r = self.rate
+        self._gains = np.array([r.kp, r.ki, r.kd, r.i_limit])
+        self._numbers = np.array([
+            self.mixer.thrust_max, float(rotors.enabled), rotors.thrust_curve,
+            rotors.px4_thrust_model, rotors.motor_tau_s, mapping.G_s, mapping.u_h, mapping.k_f,
+        ])  # fmt: skip
+        self._target = np.zeros(rotor_model.N_ROTORS)
+        self._work = np.zeros((2, 4))
+        self._out = np.zeros(4)
 
     def reset(self) -> None:
         self.rate.reset()
@@ -135,25 +188,15 @@ class InnerLoop:
         if not armed:
             self.reset()
             return 0.0, np.zeros(3)
-        u = float(np.clip(throttle, 0.0, 1.0))
-        if self.rotors.enabled:  # PX4's collective: u of the four motors' maximum
-            f_demand = rotor_model.N_ROTORS * self.mixer.thrust_max * u
-        else:
-            f_demand = max(0.0, self.mapping.thrust(u))
-        tau_demand = self.rate.update(dt, rate_sp_frd, omega_frd)
-        self.motor_command = self.mixer.allocate(f_demand, tau_demand)
-        self.saturations += int(self.mixer.saturated)
-        target = self.motor_command
-        if self.rotors.enabled:
-            target = np.empty(rotor_model.N_ROTORS)
-            ro = self.rotors
-            rotor_model.real_thrusts(
-                self.motor_command, self.mixer.thrust_max, ro.thrust_curve, ro.px4_thrust_model,
-                target,
-            )  # fmt: skip
-        thrusts = self.motors.update(dt, target)
-        f, tau_frd = self.mixer.wrench(thrusts)
-        return f, np.asarray(flu_from_frd(tau_frd))
+        saturated = _inner_update(
+            float(dt), float(throttle), np.asarray(rate_sp_frd, dtype=float),
+            np.asarray(omega_frd, dtype=float), self.rate.state, self._gains, self.rate.J,
+            self.mixer.B_inv, self.mixer.B, self._numbers, self.motor_command, self._target,
+            self.motors.thrust, self._work, self._out,
+        )  # fmt: skip
+        self.mixer.saturated = bool(saturated)
+        self.saturations += int(saturated)
+        return float(self._out[0]), self._out[1:4].copy()
 
 
 @dataclass(frozen=True)
