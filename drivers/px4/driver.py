@@ -9,9 +9,12 @@ Lifecycle (:class:`drivers.base.Driver`):
 
 * ``configure``: open the link, start the link thread (own HEARTBEAT at 1 Hz, input handling),
   wait for the vehicle's HEARTBEAT and check that it is a PX4 autopilot.
-* ``activate``: start the SET_ATTITUDE_TARGET stream, arm, and enter offboard by PX4's rules
-  (setpoints streamed for ``offboard_warmup_s`` >= 1 s, then DO_SET_MODE(1, 6, 0); both the ack
-  and the HEARTBEAT's custom_mode must confirm).
+* ``activate``: start the SET_ATTITUDE_TARGET stream, arm (the ack and the HEARTBEAT's armed
+  flag confirm it, within the stream's warm-up), and enter offboard by PX4's rules (setpoints
+  streamed for ``offboard_warmup_s`` >= 1 s, then DO_SET_MODE(1, 6, 0)). The mode change is
+  PX4's ACCEPTED ack (its commander made the transition): the driver is active from it, and the
+  next HEARTBEATs (1 Hz) must show OFFBOARD within ``confirm_timeout_s`` or the driver faults,
+  as it does when the vehicle leaves offboard by itself.
 * ``write(Px4Command(f, tau_flu))``: the controller's thrust (N) and body torque (FLU, N m),
   mapped by the paper's constants (:mod:`drivers.px4.mapping`) to the setpoint the thread
   streams at ``stream_rate_hz``. If ``write`` stops for ``setpoint_timeout_s`` the stream
@@ -20,9 +23,9 @@ Lifecycle (:class:`drivers.base.Driver`):
 * ``read()``: the vehicle's state from its own HEARTBEAT (mode, armed, failsafe) into
   ``reading`` (a :class:`Px4VehicleState`); a link that is silent for ``link_timeout_s``, or
   the vehicle leaving offboard on its own, is a fault.
-* ``deactivate``: leave offboard to AUTO.LOITER (DO_SET_MODE(1, 4, 3)) if the vehicle is in
-  offboard, then stop streaming. When the vehicle already left offboard (its failsafe), it is
-  not overridden.
+* ``deactivate``: leave offboard to AUTO.LOITER (DO_SET_MODE(1, 4, 3), done at PX4's
+  ACCEPTED ack) if the vehicle is in offboard, then stop streaming. When the vehicle already
+  left offboard (its failsafe), it is not overridden.
 * ``close``: deactivate, then stop the link thread and close the link.
 
 No field sent is ever NaN: unused command params are 0, the ignored attitude quaternion is
@@ -223,6 +226,7 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
         self._sent_times: deque[float] = deque(maxlen=1000)
         self._sent_count = 0
         self._offboard_engaged = False
+        self._offboard_confirm_by: float | None = None  # acked, no HEARTBEAT shows it yet
         self._leaving_offboard = False
         self._next_heartbeat = 0.0
         self._next_setpoint = 0.0
@@ -258,9 +262,11 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
     def _on_deactivate(self) -> None:
         try:
             v = self.vehicle
+            with self._cond:
+                unconfirmed = self._offboard_confirm_by is not None
             if (
                 self._conn is not None
-                and v.in_offboard
+                and (v.in_offboard or unconfirmed)
                 and v.heartbeat_age_s < self.config.link_timeout_s
             ):
                 self.stop_offboard()
@@ -268,6 +274,7 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
             with self._cond:
                 self._streaming = False
                 self._offboard_engaged = False
+                self._offboard_confirm_by = None
 
     # cycle -------------------------------------------------------------------------------
     def write(self, command: Px4Command) -> CycleStatus:
@@ -357,7 +364,8 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
             raise DriverError("disarm acknowledged but the HEARTBEAT still shows armed")
 
     def start_offboard(self) -> None:
-        """Enter OFFBOARD by PX4's rules: stream first, then DO_SET_MODE(1, 6, 0), then confirm."""
+        """Enter OFFBOARD by PX4's rules: stream first, then DO_SET_MODE(1, 6, 0); engaged at
+        PX4's ACCEPTED, which the next HEARTBEATs must confirm (module doc)."""
         self._require_link()
         with self._cond:
             if not self._streaming:
@@ -374,17 +382,20 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
                 time.sleep(0.2)
                 continue
             raise DriverError(f"offboard refused ({result_name(result)})")
-        ok = self._wait(
-            lambda: self._vehicle.main_mode == MAIN_OFFBOARD, max(0.1, deadline - time.monotonic())
-        )
-        if not ok:
-            raise DriverError(f"offboard acknowledged but the HEARTBEAT shows {self.vehicle.mode}")
         with self._cond:
             self._offboard_engaged = True
-            self._vehicle = replace(self._vehicle, offboard_lost=False)
+            if self._vehicle.main_mode != MAIN_OFFBOARD:  # until a HEARTBEAT shows it
+                self._offboard_confirm_by = time.monotonic() + self.config.confirm_timeout_s
+            # PX4's ack: its commander is in OFFBOARD (Commander.cpp answers ACCEPTED only for
+            # a transition it made); HEARTBEATs overwrite this view as they come
+            self._vehicle = replace(
+                self._vehicle, main_mode=MAIN_OFFBOARD, sub_mode=0, offboard_lost=False
+            )
 
     def stop_offboard(self) -> None:
-        """Leave offboard to AUTO.LOITER (Hold): DO_SET_MODE(1, 4, 3), confirmed by HEARTBEAT."""
+        """Leave offboard to AUTO.LOITER (Hold): DO_SET_MODE(1, 4, 3), done at PX4's ACCEPTED
+        ack. Should PX4 stay in OFFBOARD regardless, the stream's end still hands the vehicle
+        to its offboard-loss failsafe (COM_OF_LOSS_T)."""
         self._require_link()
         with self._cond:
             self._leaving_offboard = True
@@ -392,15 +403,15 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
             result = self._command(CMD_DO_SET_MODE, FLAG_CUSTOM_MODE, MAIN_AUTO, SUB_AUTO_LOITER)
             if result != RESULT_ACCEPTED:
                 raise DriverError(f"leaving offboard refused ({result_name(result)})")
-            ok = self._wait(
-                lambda: self._vehicle.main_mode != MAIN_OFFBOARD, self.config.confirm_timeout_s
-            )
-            if not ok:
-                raise DriverError("AUTO.LOITER acknowledged but the HEARTBEAT still shows OFFBOARD")
+            with self._cond:
+                self._vehicle = replace(
+                    self._vehicle, main_mode=MAIN_AUTO, sub_mode=SUB_AUTO_LOITER
+                )
         finally:
             with self._cond:
                 self._leaving_offboard = False
                 self._offboard_engaged = False
+                self._offboard_confirm_by = None
 
     def _on_release(self) -> None:
         """Stop the link thread and close the link (after the safe state)."""
@@ -414,6 +425,7 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
         self._stop.clear()
         with self._cond:
             self._hb_time = None
+            self._offboard_confirm_by = None
             self._vehicle = Px4VehicleState()
 
     # internals -----------------------------------------------------------------------------
@@ -427,7 +439,9 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
             link_error = self._link_error
             v = self._vehicle
             hb_time = self._hb_time
-        age = math.inf if hb_time is None else time.monotonic() - hb_time
+            confirm_by = self._offboard_confirm_by
+        now = time.monotonic()
+        age = math.inf if hb_time is None else now - hb_time
         if link_error is not None and self.state is not DriverState.ERROR:
             self._fail(f"link: {link_error}")
             return CycleStatus.FAULT
@@ -438,6 +452,12 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
         if v.offboard_lost and self.state is DriverState.ACTIVE:
             reason = " (failsafe)" if v.failsafe else ""
             self._fail(f"offboard lost: vehicle switched to {v.mode}{reason}")
+            return CycleStatus.FAULT
+        if confirm_by is not None and now > confirm_by and self.state is DriverState.ACTIVE:
+            self._fail(
+                f"offboard acknowledged but no HEARTBEAT showed OFFBOARD within "
+                f"{self.config.confirm_timeout_s:g} s (it shows {v.mode})"
+            )
             return CycleStatus.FAULT
         return CycleStatus.OK
 
@@ -566,8 +586,15 @@ class Px4Driver(Driver[Px4Command, Px4VehicleState]):
 
     def _on_heartbeat(self, msg: Any) -> None:
         main, sub = modes_of_custom_mode(int(msg.custom_mode))
+        if main == MAIN_OFFBOARD:
+            self._offboard_confirm_by = None
+        # until a HEARTBEAT has shown the acked OFFBOARD, one that does not may predate it
+        confirmed = self._offboard_confirm_by is None
         lost = self._vehicle.offboard_lost or (
-            self._offboard_engaged and not self._leaving_offboard and main != MAIN_OFFBOARD
+            self._offboard_engaged
+            and confirmed
+            and not self._leaving_offboard
+            and main != MAIN_OFFBOARD
         )
         self._hb_time = time.monotonic()
         self._vehicle = replace(

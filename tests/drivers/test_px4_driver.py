@@ -17,6 +17,7 @@ import pytest
 
 from drivers.base import CycleStatus, DriverError, DriverState
 from drivers.px4 import Px4Command, Px4Driver, Px4DriverConfig, Px4Mapping, px4_mode_name
+from drivers.px4.spec import MAIN_OFFBOARD
 from hil.emulator.px4 import Px4Standin, Px4StandinConfig, Px4StandinRunner
 from hil.model.params import PlantParams
 from tests.support import free_udp_port
@@ -243,9 +244,9 @@ def test_activate_arm_offboard_stream_and_deactivate(driver: Px4Driver, px4: Px4
     assert driver.write(Px4Command(G_S, np.array([0.0, math.inf, 0.0]))) is CycleStatus.REJECTED
     assert driver.state is DriverState.ACTIVE
 
-    # a known (f, tau) through the paper's mapping
+    # a known (f, tau) through the paper's mapping, past the HEARTBEAT's confirmation deadline
     f, tau = G_S + 2.0, np.array([0.1, -0.2, 0.05])
-    statuses = fly(driver, 1.5, f, tau)
+    statuses = fly(driver, 2.2, f, tau)  # confirm_timeout_s = 2 s after the ack
     assert set(statuses) == {CycleStatus.OK}
     sp = px4.setpoints()
     last = sp[-1]
@@ -295,6 +296,24 @@ def test_offboard_loss_and_the_vehicles_failsafe_are_reported(
     # deactivate does not override the vehicle's failsafe
     driver.deactivate()
     assert (px4.main_mode, px4.sub_mode) == LAND and px4.failsafe
+
+
+def test_offboard_acked_but_never_shown_is_a_fault(driver: Px4Driver, px4: Px4Standin) -> None:
+    """PX4 acks a DO_SET_MODE it does not carry out (as for a main mode it does not know): the
+    driver is active from the ack, and faults once no HEARTBEAT has shown OFFBOARD within
+    confirm_timeout_s; the stream stops, which leaves the vehicle to its own failsafe."""
+    driver.configure()
+    px4.faults.ignore_mode_changes = True
+    driver.activate()
+    acked = time.monotonic()
+    assert driver.state is DriverState.ACTIVE and px4.main_mode != MAIN_OFFBOARD
+    statuses = fly(driver, 4.0, G_S, np.zeros(3), until=CycleStatus.FAULT)
+    assert CycleStatus.FAULT in statuses
+    assert time.monotonic() - acked >= 1.9  # confirm_timeout_s = 2 s
+    assert driver.state is DriverState.ERROR
+    expected = "offboard acknowledged but no HEARTBEAT showed OFFBOARD within 2 s (it shows POSCTL)"
+    assert expected in driver.status.faults
+    assert not driver.vehicle.streaming
 
 
 def test_link_loss_is_a_fault(driver: Px4Driver, px4: Px4Standin) -> None:

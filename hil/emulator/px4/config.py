@@ -27,6 +27,9 @@ class Px4Faults:
     stop_answering: bool = False  # commands, requests and pings are ignored (no ack, no action)
     latency_s: float = 0.0  # added one-way delay, each direction
     drop_input: bool = False  # the link is cut towards the vehicle: every datagram is lost
+    # DO_SET_MODE acked ACCEPTED with the mode left as it is (what PX4 does for a main mode it does
+    # not know): only the HEARTBEAT tells
+    ignore_mode_changes: bool = False
 
 
 @dataclass(frozen=True)

@@ -432,6 +432,8 @@ class Px4Standin:
             base, main, sub = int(p1) & 0xFF, int(p2) & 0xFF, int(p3) & 0xFF
             if not base & FLAG_CUSTOM_MODE:
                 return RESULT_TEMPORARILY_REJECTED, None
+            if self.faults.ignore_mode_changes:
+                return RESULT_ACCEPTED, None
             if main == MAIN_OFFBOARD:
                 if not self.proof_of_life():
                     return RESULT_TEMPORARILY_REJECTED, None
