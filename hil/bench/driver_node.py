@@ -176,6 +176,7 @@ class DriverNode:
         try:
             with self.guard():
                 d.configure()
+            beat.beat_soon()
             log(self.role, f"configured: {a.describe()}")
             self.flight = FlightStarted(bus)
             a.start()
@@ -187,6 +188,7 @@ class DriverNode:
                 with self.guard():
                     d.activate()
                 self.activated = True
+                beat.beat_soon()  # the emulator starts the flight once every driver beats active
                 log(self.role, f"active: {a.describe()}")
                 loaded(self.role)
                 if not a.inputs_before_activation:

@@ -175,6 +175,7 @@ def run_controller(args: argparse.Namespace, stop: Stop) -> int:
     beat = HeartbeatPublisher(bus, "controller", state=lambda: node.state).start()
     try:
         node.start()
+        beat.beat_soon()  # active: the emulator waits for this beat
         loaded("controller")
         next_watch = time.monotonic()
         while not stop and not node.finished:

@@ -34,6 +34,7 @@ class HeartbeatPublisher:
         self.seq = 0
         self.missed = 0  # beats that could not be sent (bus down)
         self._stop = threading.Event()
+        self._wake = threading.Event()  # beat_soon(): the next beat now
         self._thread: threading.Thread | None = None
 
     def beat(self) -> None:
@@ -44,6 +45,11 @@ class HeartbeatPublisher:
         except BusError:
             self.missed += 1
         self.seq += 1
+
+    def beat_soon(self) -> None:
+        """Have the thread beat now rather than at the end of its period (the state changed:
+        a process waiting for it need not wait up to a period)."""
+        self._wake.set()
 
     def start(self) -> HeartbeatPublisher:
         if self._thread is None:
@@ -56,14 +62,16 @@ class HeartbeatPublisher:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=timeout_s)
             self._thread = None
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            self._wake.clear()
             self.beat()
-            self._stop.wait(self.period_s)
+            self._wake.wait(self.period_s)
 
 
 class Watchdog:

@@ -540,6 +540,27 @@ def test_watchdog_reports_late_processes(pair: tuple[Bus, Bus]) -> None:
         HeartbeatPublisher(a, rate_hz=0.0)
 
 
+def test_heartbeat_soon_after_a_state_change(pair: tuple[Bus, Bus]) -> None:
+    """beat_soon(): the new state goes out at once, not at the end of the period (1 s here),
+    and the beats stay in sequence."""
+    a, b = pair
+    beats: queue.Queue[Received] = queue.Queue()
+    b.subscribe(keys.heartbeat("px4"), beats)
+    state = ["inactive"]
+    hb = HeartbeatPublisher(a, "px4", rate_hz=1.0, state=lambda: state[0]).start()
+    try:
+        first = beats.get(timeout=TIMEOUT_S)
+        assert first.msg.state == "inactive"
+        state[0] = "active"
+        changed = time.monotonic()
+        hb.beat_soon()
+        second = beats.get(timeout=TIMEOUT_S)
+        assert second.msg.state == "active" and second.msg.seq == first.msg.seq + 1
+        assert time.monotonic() - changed < 0.5  # the period would have been up to 1 s
+    finally:
+        hb.stop()
+
+
 def test_plant_state_carries_nan_for_absent_channels() -> None:
     """After a release the emulator's ground truth has no cable geometry (NaN l, theta, ...):
     that is the recording's "no value", so it must reach the recorder."""
