@@ -488,16 +488,19 @@ _TD_ROW = 6  # work[6, 0:TD_SIZE]: first touchdown of the call; work[6, 8:8+TD_S
 
 
 # The rotor model's steps (hil.model.rotors, plain arithmetic), compiled for the plant step and
-# for the bench's PX4 inner loop (hil.emulator.px4.coupling).
-rotor_allocate = njit(cache=True, error_model="numpy")(rotors.allocate)
-rotor_real_thrusts = njit(cache=True, error_model="numpy")(rotors.real_thrusts)
-rotor_lag_step = njit(cache=True, error_model="numpy")(rotors.lag_step)
-rotor_wrench = njit(cache=True, error_model="numpy")(rotors.wrench)
-rotor_rate_pid_step = njit(cache=True, error_model="numpy")(rotors.rate_pid_step)
+# for the bench's PX4 inner loop (hil.emulator.px4.coupling). Inlined into their callers: a call
+# of a compiled function that takes fresh slices of the rotor vector pays their reference counts
+# (atomic operations), which cost PX4's rate loop 90 ns a step against 22 ns inlined.
+_inlined = njit(cache=True, error_model="numpy", inline="always")
+rotor_allocate = _inlined(rotors.allocate)
+rotor_real_thrusts = _inlined(rotors.real_thrusts)
+rotor_lag_step = _inlined(rotors.lag_step)
+rotor_wrench = _inlined(rotors.wrench)
+rotor_rate_pid_step = _inlined(rotors.rate_pid_step)
 rotor_hold = njit(cache=True, error_model="numpy")(rotors.hold)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def rotor_substep(R, omega_flu, h, cmd, work):  # pragma: no cover - compiled
     """The rotor model before one plant step of h (s), :mod:`hil.model.rotors`: PX4's rate loop
     (if on) on the held setpoint at the body rates ``omega_flu``, the allocation of the held
