@@ -44,6 +44,8 @@ import numpy as np
 from drivers.base import CycleStatus, Driver, DriverError, DriverState
 from hil.emulator.platform import limit_norm, wrap_angle
 from hil.frames import yaw_from_q_wxyz
+from hil.model.state import R_ALPHA, R_ALPHA_DOT
+from hil.sim.reference import ReferenceTable
 from hil.trajectory.base import Trajectory
 
 NS_PER_S = 1_000_000_000
@@ -183,6 +185,9 @@ class PlatformDriver(Driver[PlatformCommand, PlatformReading]):
     ``sink`` takes each speed command to the base (the bench: a Twist on ``cmd_vel``); an
     exception from it is a TIMEOUT cycle. ``clock_ns`` is the run's time (bus time in the
     bench); ``lockstep`` says it is a simulated clock, so that only stamps count.
+    ``reference_step_ns``: the grid the steps' times lie on from ``t0_ns`` (the bench's poses,
+    stamped on the plant's steps), whose references are then sampled a block at a time
+    (:class:`hil.sim.reference.ReferenceTable`, the same bits; ~100 us a step otherwise).
     """
 
     name = "platform"
@@ -195,6 +200,7 @@ class PlatformDriver(Driver[PlatformCommand, PlatformReading]):
         sink: Callable[[PlatformCommand], None] | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
         lockstep: bool = False,
+        reference_step_ns: int | None = None,
     ) -> None:
         super().__init__()
         self.config = config or PlatformDriverConfig()
@@ -202,6 +208,9 @@ class PlatformDriver(Driver[PlatformCommand, PlatformReading]):
         self.clock_ns = clock_ns
         self.lockstep = lockstep
         self.trajectory = trajectory
+        self._table = None
+        if trajectory is not None and reference_step_ns is not None:
+            self._table = ReferenceTable(trajectory, reference_step_ns)
         self.t0_ns = t0_ns
         self.follower = PlatformFollower(self.config.gains)
         self._velocity = MocapVelocity(self.config.velocity_filter_s)
@@ -303,9 +312,12 @@ class PlatformDriver(Driver[PlatformCommand, PlatformReading]):
             pose = self.pose
             hold = pose.position[0:2] if pose is not None else np.zeros(2)
             return hold, np.zeros(2)
-        t = max(0.0, (now_ns - self.t0_ns) / NS_PER_S)
-        sample = self.trajectory.sample(np.array([t]))
+        dt_ns = max(0, now_ns - self.t0_ns)
         offset = np.asarray(self.config.offset_xy, dtype=float)
+        if self._table is not None:
+            row = self._table.at(dt_ns)
+            return row[R_ALPHA : R_ALPHA + 2] + offset, row[R_ALPHA_DOT : R_ALPHA_DOT + 2]
+        sample = self.trajectory.sample(np.array([dt_ns / NS_PER_S]))
         return sample.pos[0, 0:2] + offset, sample.vel[0, 0:2]
 
     # cycle -------------------------------------------------------------------------------

@@ -65,6 +65,7 @@ from drivers.base import CycleStatus, Driver, DriverError, DriverState
 from hil.bench.common import (
     COMMAND_TIMEOUT_S,
     EXIT_DEVICE_ENDED,
+    NS_PER_S,
     FlightStarted,
     Stop,
     load,
@@ -598,6 +599,7 @@ class PlatformAdapter(DeviceAdapter):
             t0_ns=None,  # set by the flight_start event
             clock_ns=bus.now_ns,
             lockstep=args.lockstep,
+            reference_step_ns=round(NS_PER_S / scenario.sim.plant_hz),  # the frames' grid
         )
         return cls(driver, bus)
 

@@ -272,6 +272,24 @@ def test_follower_command_limits_and_body_frame() -> None:
         FollowerGains(max_speed=0.0)
 
 
+def test_reference_sampled_a_block_at_a_time_is_the_same_bits() -> None:
+    """The follower's reference from the table on the poses' grid (the bench's, 1 ms steps)
+    equals the trajectory sampled at each time, on the grid and off it, and before t0."""
+    from hil.scenario import load_scenario
+
+    traj = load_scenario("exp2_landing").trajectory
+    config = PlatformDriverConfig(offset_xy=(0.1, -0.2))
+    tabled = PlatformDriver(config, trajectory=traj, t0_ns=T0, reference_step_ns=MS)
+    sampled = PlatformDriver(config, trajectory=traj, t0_ns=T0)
+    times = [T0 - 5 * MS, T0, T0 + 10 * MS, T0 + 999 * MS, T0 + 1000 * MS, T0 + 7_345 * MS]
+    times += [T0 + 10 * MS + 1, T0 + 2_500_123_456]  # off the grid: sampled as asked
+    for now_ns in times:
+        p_t, v_t = tabled.reference(now_ns)
+        p_s, v_s = sampled.reference(now_ns)
+        assert p_t.tobytes() == p_s.tobytes() and v_t.tobytes() == v_s.tobytes(), now_ns
+    assert np.any(tabled.reference(T0 + 7_345 * MS)[1] != 0.0)  # a moving reference
+
+
 # stale mocap --------------------------------------------------------------------------------
 def test_frozen_mocap_stream_commands_zero_speed(router: Router) -> None:
     """The mocap keeps arriving but repeats one old frame: fresh receipt, stale stamp."""
