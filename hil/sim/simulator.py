@@ -133,7 +133,9 @@ def simulate(
     n_frames = n_steps // spf + 1 if sensor else 1
     n_rec = n_steps // spr + 1
     ref_rec = reference_rows(scenario.trajectory, np.arange(n_rec) * (spr * h))
-    ref_ctrl = reference_rows(scenario.trajectory, np.arange(n_steps // spt + 1) * (spt * h))
+    ref_ctrl = ref_rec  # the controller's ticks are the record instants when their rates agree
+    if spt != spr:
+        ref_ctrl = reference_rows(scenario.trajectory, np.arange(n_steps // spt + 1) * (spt * h))
     x = start_state(scenario)
     noise = np.zeros((n_frames, 6))
     if sensor and scenario.sensor.noise_std_m:  # the generator's draws in the sensor's order
