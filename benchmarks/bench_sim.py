@@ -27,6 +27,8 @@ import time
 import numpy as np
 
 FLOPS_PER_STEP = 1330  # issue 15's count for one RK4 step of the plant
+SINGLE_TARGET_X = 1000.0  # issue 15: a single flight >= 1000x real time in-process
+BATCH_TARGET = 1e7  # issue 15: batch >= 1e7 plant steps/s on 2 cores
 SINCOS_PER_STEP = 10  # 2 per derivative (theta_x, theta_y) x 4, and 2 in the payload's sync
 DIVS_PER_STEP = 60  # 14 per derivative x 4, 4 in the quaternion's renormalisation
 
@@ -123,9 +125,11 @@ def main() -> None:
             f"exp1_t1 single flight, {label} ({sc.duration_s:g} s simulated, 1 kHz plant, "
             "100 Hz control):"
         )
+        verdict = "meets" if sc.duration_s / best >= SINGLE_TARGET_X else "misses"
         print(
             f"  wall best {best * 1e3:.1f} ms (median {med * 1e3:.1f})  ->  "
             f"{sc.duration_s / best:.0f}x real time (median {sc.duration_s / med:.0f}x), one core"
+            f"  target >= {SINGLE_TARGET_X:.0f}x  {verdict}"
         )
         print(
             f"  cpu best {min(cpus) * 1e3:.1f} ms  ->  {sc.duration_s / min(cpus):.0f}x real "
@@ -151,7 +155,11 @@ def main() -> None:
         f"batch: {args.flights} exp1_t1 flights on {numba.get_num_threads()} threads "
         f"({numba.threading_layer()} layer, {os.cpu_count()} cores): {res.plant_steps} plant steps"
     )
-    print(f"  {max(rates):.3g} plant steps/s (median {statistics.median(rates):.3g})")
+    verdict = "meets" if max(rates) >= BATCH_TARGET else "misses"
+    print(
+        f"  {max(rates):.3g} plant steps/s (median {statistics.median(rates):.3g})"
+        f"  target >= {BATCH_TARGET:.0e}  {verdict}"
+    )
 
     if args.no_limits:
         return
