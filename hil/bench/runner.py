@@ -231,7 +231,7 @@ def run_bench(
     opts = options or BenchOptions()
     check_supported(opts.profile, lockstep=opts.lockstep)
     check_bus_security(opts.profile, opts.insecure)
-    say = progress or (lambda _msg: None)
+    say = _never_failing(progress)
     scenario_path = resolve_scenario_path(scenario_path)
     scenario = load_scenario(scenario_path)
     controller = opts.controller or scenario.default_controller
@@ -590,6 +590,19 @@ def _set_up(
     if on_bus is not None:
         on_bus(bus)  # e.g. the live viewer subscribes
     return bus, recorder, common, cpu_wakeup
+
+
+def _never_failing(progress: Callable[[str], None] | None) -> Callable[[str], None]:
+    """The progress callback, whose own failure cannot cut the run short: a closed stderr
+    (``hil bench ... 2>&1 | head``) raised at "shutting down", before the processes were
+    stopped, and the runner hung on its open bus with the emulator still up."""
+
+    def say(msg: str) -> None:
+        if progress is not None:
+            with contextlib.suppress(OSError):  # BrokenPipeError among them
+                progress(msg)
+
+    return say
 
 
 def _bus_mode(profile: BenchProfile, insecure: bool) -> str:

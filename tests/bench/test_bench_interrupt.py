@@ -83,3 +83,26 @@ def test_a_failed_start_leaves_no_process_behind(monkeypatch: pytest.MonkeyPatch
     with pytest.raises(OSError, match="injected"):
         run_bench("exp2_landing")
     assert set(_processes_mentioning("hil.bench.nodes router")) - before == set()
+
+
+def test_a_closed_stderr_does_not_cut_the_shutdown_short(tmp_path: Path) -> None:
+    """``hil bench ... 2>&1 | head -1``: the progress lines after the first go to a closed pipe.
+    The run still ends in order (it hung on "shutting down", the emulator left up)."""
+    out = tmp_path / "closed_stderr.mcap"
+    cli = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "bench", "exp2_landing", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert cli.stderr is not None
+    first = cli.stderr.readline()
+    assert first.startswith("hil bench: starting"), first
+    cli.stderr.close()  # what head does once it has its line
+    stdout, _ = cli.communicate(timeout=120)
+    assert cli.returncode == 0, stdout[-2000:]
+    assert "exp2_landing / adaptive on the bench (lockstep): COMPLETE" in stdout
+    run_dir = next(line.split()[-1] for line in stdout.splitlines() if "process logs" in line)
+    assert _processes_mentioning(run_dir) == []
+    flight = read_flight(out)
+    assert flight.salvage.complete and flight.metadata["status"] == "COMPLETE"
