@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.ingest.profile import AlignmentSettings, DerivativeSettings
+from hil.recording.cdr import NS_PER_S
 
-NS_PER_S = 1_000_000_000
 MIN_HOLD_S = 0.5  # a held sample is never called stale sooner than this
 HOLD_PERIODS = 5.0  # ... nor before this many of the topic's median sample periods
 UNIFORM_JITTER = 0.01  # steps within 1 % of the median step: the stamps are uniform

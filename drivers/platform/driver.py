@@ -45,10 +45,9 @@ from drivers.base import CycleStatus, Driver, DriverError, DriverState
 from hil.emulator.platform import limit_norm, wrap_angle
 from hil.frames import yaw_from_q_wxyz
 from hil.model.state import R_ALPHA, R_ALPHA_DOT
+from hil.recording.cdr import NS_PER_S
 from hil.sim.reference import ReferenceTable
 from hil.trajectory.base import Trajectory
-
-NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ from hil.bus.codec import message_class
 from hil.bus.config import is_loopback
 from hil.bus.security import BusSecurity
 
-NS_PER_S = 1_000_000_000
 COMMAND_TIMEOUT_S = 0.5  # winch, platform: no input this long -> hold / stop
 MOCAP_HOLD_S = 0.1  # controller: no frames this long -> hover thrust, winch hold force
 MOCAP_ABORT_S = 1.0  # controller: no frames this long -> abort

@@ -24,11 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from hil.bench.common import MOCAP_ABORT_S, MOCAP_HOLD_S, NS_PER_S, publish_event
+from hil.bench.common import MOCAP_ABORT_S, MOCAP_HOLD_S, publish_event
 from hil.bus import Bus, Received, keys, msgs
 from hil.control import laws
 from hil.frames import body_rate_between, q_from_markers
 from hil.model.state import ITHX, ITHY, MEASUREMENT, P_QUAD, R_ALPHA, THETA
+from hil.recording.cdr import NS_PER_S
 from hil.scenario.loader import Scenario
 from hil.sim.flight import DIVERGENCE_ERROR_M, SWING_LIMIT_RAD
 from hil.sim.reference import ReferenceTable

@@ -65,7 +65,6 @@ from drivers.base import CycleStatus, Driver, DriverError, DriverState
 from hil.bench.common import (
     COMMAND_TIMEOUT_S,
     EXIT_DEVICE_ENDED,
-    NS_PER_S,
     FlightStarted,
     Stop,
     load,
@@ -78,6 +77,7 @@ from hil.bus import Bus, HeartbeatPublisher, Received, keys, msgs
 from hil.bus.codec import message_class
 from hil.bus.heartbeat import Watchdog
 from hil.bus.session import BusError, BusStatus, Subscription
+from hil.recording.cdr import NS_PER_S
 
 PLATFORM_POSE_WAIT_S = 30.0  # the platform driver's wait for its first mocap pose
 

@@ -45,7 +45,6 @@ from hil.bench.common import (
     COMMAND_TIMEOUT_S,
     MOCAP_ABORT_S,
     MOCAP_HOLD_S,
-    NS_PER_S,
     FlightStarted,
     Stop,
     event_msg,
@@ -64,6 +63,7 @@ from hil.bench.supervision import (
     write_ready_file,
 )
 from hil.bus import BusError, HeartbeatPublisher
+from hil.recording.cdr import NS_PER_S
 
 __all__ = [  # the shared names, also importable from here
     "COMMAND_TIMEOUT_S",

@@ -36,10 +36,10 @@ from typing import Any
 import numpy as np
 
 from hil.bus import keys
+from hil.recording.cdr import NS_PER_S
 from hil.recording.messages import typestore
 
 TIME_TYPE = "builtin_interfaces/msg/Time"
-NS_PER_S = 1_000_000_000
 QUAT_NORM_TOL = 1e-3
 # Types whose float fields must all be finite.
 FINITE_TYPES = frozenset(

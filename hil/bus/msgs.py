@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from hil.bus import keys
-from hil.bus.codec import NS_PER_S, message_class
+from hil.bus.codec import message_class
+from hil.recording.cdr import NS_PER_S
 
 WORLD_FRAME = "world"
 

@@ -26,7 +26,7 @@ from typing import Any
 
 from gpiozero import Device
 
-NS_PER_S = 1_000_000_000
+from hil.recording.cdr import NS_PER_S
 
 
 @dataclass(frozen=True)

@@ -72,12 +72,12 @@ from hil.model.state import (
     PAYLOAD_MODE,
 )
 from hil.model.winch import MX64_WINCH
+from hil.recording.cdr import NS_PER_S
 from hil.scenario.loader import Scenario, SensorSettings
 from hil.sim.flight import FlightMonitor, RunStatus, truth_row
 from hil.sim.reference import start_state
 from hil.sim.sensors import frame_delays
 
-NS_PER_S = 1_000_000_000
 RELAY_PIN = 17
 # The relay's wiring (the profile's [relay] wiring, drivers.relay.RelayWiring): the level its IN
 # line takes when nobody drives it (the driver's process died, the Pi lost power): LOW keeps the

@@ -25,8 +25,7 @@ import numpy as np
 from hil.bus import keys, msgs
 from hil.bus.session import Bus, BusError
 from hil.frames import q_wxyz_from_yaw
-
-NS_PER_S = 1_000_000_000
+from hil.recording.cdr import NS_PER_S
 
 
 @dataclass(frozen=True)
