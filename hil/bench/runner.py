@@ -291,17 +291,20 @@ def run_bench(
     finally:
         with signals_deferred():  # a second Ctrl-C must not cut the way to the safe states
             say("shutting down")
-            exit_codes = _shut_down(procs, clean=failure is None)
-            denials.poll()
-            start_ns = _start(recorder)
-            events = bench_events(list(recorder.events), start_ns)
-            status, reason = run_status(events, summary.get("status"), failure)
-            counts = recorder.close(status.value, reason, {"exit_codes": json.dumps(exit_codes)})
-            last_relay = bus.latest(keys.STATE_RELAY)
-            forged = dict(bus.forged)
-            last_forged = bus.last_forged
-            bus.close()
-            held.close()  # stops the router, releases the real-time settings
+            try:
+                exit_codes = _shut_down(procs, clean=failure is None)
+                denials.poll()
+                start_ns = _start(recorder)
+                events = bench_events(list(recorder.events), start_ns)
+                status, reason = run_status(events, summary.get("status"), failure)
+                extra = {"exit_codes": json.dumps(exit_codes)}
+                counts = recorder.close(status.value, reason, extra)
+                last_relay = bus.latest(keys.STATE_RELAY)
+                forged = dict(bus.forged)
+                last_forged = bus.last_forged
+            finally:  # whatever failed above (the recording's disk full): no session left open
+                bus.close()
+                held.close()  # stops the router, releases the real-time settings
             denials.poll()  # the router's last count, written as it stopped
     relay = (
         {}

@@ -116,3 +116,33 @@ def test_emulator_killed_mid_flight(hover_scenario: Path, tmp_path: Path) -> Non
         "exit_codes"
     ]
     assert_payload_held(r)
+
+
+def test_a_recording_that_cannot_be_closed_still_stops_everything(
+    hover_scenario: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The recording's close fails (a full disk): the error reaches the caller, and every
+    process of the run, the router and the runner's own bus session are gone first."""
+    from hil.bench.recorder import BusRecorder
+    from hil.bus import Bus
+
+    def full_disk(self: BusRecorder, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise OSError(28, "No space left on device")
+
+    def bench_processes() -> set[str]:
+        found = set()
+        for proc in Path("/proc").iterdir():
+            try:
+                cmdline = (proc / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"hil.bench.nodes" in cmdline:
+                found.add(proc.name)
+        return found
+
+    before = bench_processes()
+    monkeypatch.setattr(BusRecorder, "close", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        fly(hover_scenario, tmp_path)
+    assert bench_processes() - before == set()
+    assert Bus.open_buses() == []
