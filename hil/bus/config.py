@@ -139,7 +139,7 @@ class BusConfig:
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         if not self.multicast_scouting:
             # Zenoh waits scouting/delay (500 ms) at open for peers that scouting could find; with
-            # no scouting there are none to wait for (a router opened in 0.50 s, now in 0.01 s)
+            # no scouting there are none to wait for (a router opened in 0.50 s, now in 0.003 s)
             cfg.insert_json5("scouting/delay", "0")
         if self.mode == "client":
             cfg.insert_json5("connect/timeout_ms", str(int(self.connect_timeout_s * 1000)))
